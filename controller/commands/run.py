@@ -148,10 +148,11 @@ class LiveRig:
     One tracking source and robot link per user of the lab file (``[[users]]``;
     else one user ``u1`` with ``[robot]``'s port); ``source`` and ``link`` are the
     first user's, ``link=`` replaces it. Every user's fresh HMD pose wakes the
-    paced loop (:func:`~controller.runtime.loop.run_paced`), so no user's pose
-    waits for a tick that another user's tracker starts; the loop's burst guard
-    keeps woken ticks at least half a period apart, so two or more trackers can
-    tick it at most twice ``rate_hz``, and a pose waits at most half a period.
+    paced loop (:func:`~controller.runtime.loop.run_paced`); its tick budget
+    keeps it at ``rate_hz`` however many trackers wake it, each tick taking
+    the newest pose of every user, so with several trackers out of step a pose
+    waits at most a period (one user's tracker at up to ``rate_hz`` starts its
+    own tick on arrival).
     """
 
     def __init__(

@@ -30,7 +30,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["GcMonitor", "LoopStats", "TickGc", "run_fixed_rate", "run_paced"]
+__all__ = ["GcMonitor", "LoopStats", "TickBudget", "TickGc", "run_fixed_rate", "run_paced"]
 
 
 HISTOGRAM_BIN_S = 50e-6
@@ -205,8 +205,14 @@ async def run_paced(
     a pose the loop ticks anyway, 1.5 periods after a woken tick (a pose that
     is merely late by jitter still starts its own tick instead of waiting
     behind a deadline tick) and one period after a deadline tick, so
-    staleness is still detected when tracking stops. Two woken ticks never
-    come closer than half a period (a burst of poses cannot spin the loop).
+    staleness is still detected when tracking stops.
+
+    Several trackers out of step (one per user) each wake the loop; a
+    :class:`TickBudget` keeps it at ``rate_hz`` on average all the same (a
+    pose that finds the budget spent waits for it, and the tick then takes
+    the newest pose of every user), while one tracker at up to ``rate_hz``,
+    jitter included, passes undelayed. Two woken ticks never come closer
+    than half a period (a burst of poses cannot spin the loop).
     ``period_errors_s`` records how late deadline-driven ticks start (woken
     ticks count as on time). ``after(slack_s)`` as in :func:`run_fixed_rate`
     (the slack counts to one period after the tick's start).
@@ -216,6 +222,7 @@ async def run_paced(
     period = 1.0 / rate_hz
     min_gap = 0.5 * period
     stats = stats if stats is not None else LoopStats(rate_hz)
+    budget = TickBudget(rate_hz)
     loop = asyncio.get_running_loop()
     last: float | None = None
     last_woken = False
@@ -229,8 +236,10 @@ async def run_paced(
             deadline = now
         else:
             deadline = last + (1.5 * period if last_woken else period)
-            if last_woken and now < last + min_gap:
-                await _sleep_unless(stop, last + min_gap - now)  # burst guard, woken ticks
+            # The budget is never short at a deadline (it refills a tick per period).
+            earliest = max(budget.ready_s(), last + min_gap if last_woken else last)
+            if now < earliest:
+                await _sleep_unless(stop, earliest - now)  # budget and burst guard
                 now = clock()
             if not wake.is_set() and now < deadline:
                 timer = loop.call_later(deadline - clock(), _set_woken_by_timer, wake)
@@ -249,6 +258,7 @@ async def run_paced(
         if stats.started_s is None:
             stats.started_s = now
         stats.record_error(max(0.0, now - deadline) if now >= deadline else 0.0)
+        budget.spend(now)
         stats.in_tick = True
         try:
             tick(now)
@@ -271,6 +281,47 @@ async def run_paced(
     if relay is not None:
         relay.cancel()
     return stats
+
+
+@dataclass(slots=True)
+class TickBudget:
+    """A token bucket of ticks: ``rate_hz`` on average, at most ``burst`` at once.
+
+    A tick spends one token; tokens come back at ``rate_hz`` up to ``burst``.
+    Over any window of ``W`` seconds at most ``rate_hz * W + burst`` ticks
+    start, however many trackers wake the loop. Poses of one tracker at
+    ``rate_hz`` with jitter up to ``(burst - 1) / 2`` periods either way
+    conform to the bucket and never wait for a token; with ``burst = 2`` the
+    tighter limit is :func:`run_paced`'s half-period gap between woken ticks,
+    so a 90 Hz tracker may be up to a quarter period (2.8 ms) early or late
+    and still start its own tick on arrival. A tracker faster than
+    ``rate_hz`` (a 120 Hz headset with the loop at 90) waits up to a period,
+    as it would for a fixed-rate loop.
+    """
+
+    rate_hz: float
+    burst: float = 2.0
+    credit: float = math.nan
+    """Tokens left right after the last tick (``burst`` before the first)."""
+    at_s: float | None = None
+    """When the last tick was spent."""
+
+    def __post_init__(self) -> None:
+        if math.isnan(self.credit):
+            self.credit = self.burst
+
+    def spend(self, now_s: float) -> None:
+        """A tick starts at ``now_s``."""
+        if self.at_s is not None:
+            self.credit = min(self.burst, self.credit + (now_s - self.at_s) * self.rate_hz)
+        self.credit -= 1.0
+        self.at_s = now_s
+
+    def ready_s(self) -> float:
+        """The earliest time a tick may start (``-inf`` before the first)."""
+        if self.at_s is None:
+            return -math.inf
+        return self.at_s + max(0.0, 1.0 - self.credit) / self.rate_hz
 
 
 async def _relay(stop: asyncio.Event, wake: asyncio.Event) -> None:

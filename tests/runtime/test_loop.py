@@ -1,5 +1,8 @@
 import asyncio
+import bisect
 import math
+import random
+import selectors
 
 import pytest
 
@@ -289,3 +292,112 @@ async def test_paced_loop_stops_at_once_while_waiting():
         stop.set()
         stats = await asyncio.wait_for(task, 10.0)
         assert stats.ticks == len(ticks) == (2 if wake_once else 1)
+
+
+class _JumpingSelector(selectors.DefaultSelector):
+    """Polls without blocking and, when nothing is ready, jumps the loop's clock over the
+    timeout instead of waiting it out."""
+
+    loop: "VirtualTimeLoop"
+
+    def select(self, timeout=None):
+        events = super().select(0)
+        if not events:
+            if timeout is None:
+                raise RuntimeError("the virtual loop would wait forever")
+            self.loop.virtual_s += max(0.0, timeout)
+        return events
+
+
+class VirtualTimeLoop(asyncio.SelectorEventLoop):
+    """An event loop on a virtual clock: timers fire in order at their exact times and no
+    time passes in between, so a test of the paced loop asserts times exactly."""
+
+    def __init__(self):
+        self.virtual_s = 100.0
+        selector = _JumpingSelector()
+        selector.loop = self
+        super().__init__(selector)
+
+    def time(self):
+        return self.virtual_s
+
+
+def _paced(poses_s: dict[str, list[float]], seconds: float, rate_hz: float = 90.0):
+    """Run :func:`run_paced` for ``seconds`` of virtual time with each user's poses arriving
+    at the given times; returns the ticks as (time, each user's newest pose time)."""
+    from controller.runtime.loop import run_paced
+
+    loop = VirtualTimeLoop()
+
+    async def main():
+        wake = asyncio.Event()
+        stop = asyncio.Event()
+        newest: dict[str, float] = {}
+        ticks: list[tuple[float, dict[str, float]]] = []
+        t0 = loop.time()
+
+        def pose(user, t_s):
+            newest[user] = t_s
+            wake.set()
+
+        for user, times in poses_s.items():
+            for t_s in times:
+                loop.call_at(t0 + t_s, pose, user, t_s)
+        loop.call_at(t0 + seconds, stop.set)
+        await run_paced(
+            lambda now: ticks.append((now - t0, dict(newest))),
+            rate_hz,
+            wake,
+            clock=loop.time,
+            stop=stop,
+        )
+        return ticks
+
+    try:
+        return loop.run_until_complete(main())
+    finally:
+        loop.close()
+
+
+def _tracker(rate_hz, offset_s, seconds, jitter_s, seed):
+    rng = random.Random(seed)
+    n = int((seconds - offset_s) * rate_hz)
+    return [offset_s + k / rate_hz + rng.uniform(-jitter_s, jitter_s) for k in range(1, n)]
+
+
+def test_paced_loop_ticks_at_most_rate_hz_with_trackers_out_of_step():
+    """Three users' 90 Hz trackers a third of a period out of step wake the loop 270 times
+    a second; it ticks at 90 Hz at most (at most 90 W + 2 ticks in any W seconds; the old
+    half-period burst guard let it tick 135 times a second), each tick takes the newest
+    pose of every user, and no pose waits more than a period for its tick."""
+    rate_hz, seconds = 90.0, 10.0
+    period = 1.0 / rate_hz
+    poses = {
+        f"u{k + 1}": _tracker(rate_hz, k * period / 3, seconds, 0.001, seed=k) for k in range(3)
+    }
+    ticks = _paced(poses, seconds, rate_hz)
+    times = [t for t, _ in ticks]
+    assert len(times) <= rate_hz * seconds + 2
+    assert len(times) >= 0.95 * rate_hz * seconds
+    for window_s in (period, 0.1, 1.0):
+        for i, start in enumerate(times):
+            inside = bisect.bisect_right(times, start + window_s - 1e-12) - i
+            assert inside <= rate_hz * window_s + 2
+    for user, arrivals in poses.items():
+        for t_s in arrivals[:-2]:
+            k = bisect.bisect_left(times, t_s)
+            assert times[k] - t_s <= period + 1e-9, f"{user}'s pose at {t_s} waited too long"
+            assert ticks[k][1][user] >= t_s  # that tick took this pose or a newer one
+
+
+def test_paced_loop_ticks_on_each_pose_of_a_single_tracker():
+    """One user's 90 Hz tracker with 2.5 ms of jitter either way: every pose starts its own
+    tick the moment it arrives (pose-to-tick 0 on the virtual clock) and no deadline tick
+    comes between them."""
+    rate_hz, seconds = 90.0, 10.0
+    arrivals = _tracker(rate_hz, 0.0, seconds, 0.0025, seed=7)
+    ticks = _paced({"u1": arrivals}, seconds, rate_hz)
+    times = [t for t, _ in ticks]
+    assert times[0] == 0.0  # the first tick runs at once, before any pose
+    assert times[1:] == pytest.approx(arrivals, abs=1e-9)
