@@ -116,18 +116,30 @@ def test_manual_reset_starts_a_reset(demo: Demo, open_console):
         out = demo.controller.snapshot().outputs
         return out.reset is None and out.distance_to_boundary_m > 1.2
 
+    def reset_ack(since):
+        return next(
+            (
+                e.data
+                for _, e in demo.controller.events_since(since)
+                if e.kind == "command" and e.data.get("command") == "reset"
+            ),
+            None,
+        )
+
+    refusals = []
     for _attempt in range(6):  # an automatic reset may still win the race; try again
         wait_until(clear_of_walls, timeout_s=30, what="no reset in progress, 1.2 m from walls")
         since = demo.controller.snapshot().event_seq
         button.click()
-        wait_until(lambda s=since: demo.controller.events_since(s), what="the command")
-        try:
-            wait_until(lambda s=since: manual_reset_started(s), timeout_s=5)
-            break
-        except AssertionError:
+        ack = wait_until(lambda s=since: reset_ack(s), what="the reset command to reach the loop")
+        if not ack["ok"]:  # refused: an automatic reset started first
+            refusals.append(ack["reason"])
             continue
+        # Accepted: the next tick starts it (a liveness bound, not a timing figure).
+        wait_until(lambda s=since: manual_reset_started(s), what="the accepted manual reset")
+        break
     else:
-        pytest.fail("Manual reset never started a reset")
+        pytest.fail(f"Manual reset refused six times: {refusals}")
     commands = [
         e.data
         for _, e in demo.controller.events_since(0)
