@@ -45,11 +45,13 @@ POSES = {  # user -> (hmd, leash, robot) standing apart in lab-6x6 (frame P)
 }
 
 
-async def publish(client, topics_by_user, users, stop, rate_hz=90.0):
-    """Publish each of ``users``' poses (a mutable set: drop a user to make them stale)."""
+async def publish(client, topics_by_user, users, stop, sent, rate_hz=90.0):
+    """Publish each of ``users``' poses (a mutable set: drop a user to make them stale);
+    ``sent[user]`` is the stamp (wall s) of the user's newest pose published."""
     while not stop.is_set():
         now = time.time()
         for user in list(users):
+            sent[user] = now
             for body, pose, z in zip(
                 ("hmd", "leash", "robot"), POSES[user], (1.7, 1.0, 0.0), strict=True
             ):
@@ -84,7 +86,8 @@ async def test_two_users_through_the_broker(broker, assets):
     ):
         stop = asyncio.Event()
         users = {"u1", "u2"}
-        poses = asyncio.create_task(publish(peer, tracking, users, stop))
+        sent: dict[str, float] = {}
+        poses = asyncio.create_task(publish(peer, tracking, users, stop, sent))
         await peer.publish(
             room.command("session"),
             json.dumps(
@@ -129,8 +132,16 @@ async def test_two_users_through_the_broker(broker, assets):
         assert u2_state["user_P"]["x_m"] == pytest.approx(4.0)
 
         # u2's tracking stops: u2's robot is stopped, u1's keeps driving.
+        # A stop frame is not enough (a loaded machine can stall every pose past the
+        # timeout for a moment): wait for one sent after u2's last pose went stale.
         users.discard("u2")
-        await seen.wait_for(lambda: not driving("u2"), 10.0)
+        timeout_s = rig.controller.params.tracking_timeout_s
+
+        def stopped_for_good():
+            body = latest(seen, drive["u2"])
+            return body is not None and body["stop"] and body["t"] > sent["u2"] + timeout_s
+
+        assert await seen.wait_for(stopped_for_good, 10.0), "u2 never stopped after going stale"
         mark = len(seen.messages)
         await seen.wait_for(
             lambda: (
