@@ -794,7 +794,13 @@ class Soak:
             f = faults.setdefault(result["kind"], {"injected": 0, "passed": 0})
             f["injected"] += 1
             f["passed"] += int(bool(result["ok"]))
-        violations = sum(self._violations(a, b, cause) for _, a, b, cause in self.windows)
+        counted = [(name, a, self._violations(a, b, cause)) for name, a, b, cause in self.windows]
+        by_window = [
+            {"window": name, "start_s": round(a - self.t0, 2), "frames": n}
+            for name, a, n in counted
+            if n
+        ]
+        violations = sum(n for _, _, n in counted)
         crashes = sum(
             1
             for inst in self.instances
@@ -813,6 +819,7 @@ class Soak:
             "rss_growth_mb_max": max(growths) if growths else None,
             "longest_process": longest,
             "drive_frames_while_stale_or_estop": violations,
+            "drive_frames_by_window": by_window,
             "watchdog_violations": self.emulator.overdrive_steps,
             "motors_drive_age_max_s": _r(self.emulator.drive_age_max_s, 4),
             "robot_frames_decoded": len(self.decoded),

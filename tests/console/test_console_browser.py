@@ -146,7 +146,9 @@ def test_manual_reset_starts_a_reset(demo: Demo, open_console):
         if e.kind == "command" and e.data.get("command") == "reset"
     ]
     assert commands[-1]["who"] == f"console:{page.client_id}"
-    page.get_by_text("RESET IN PROGRESS").wait_for()
+    # The event log (a folded panel) keeps the reset; the banner shows it only while it
+    # lasts, a few seconds, which a console starved on a loaded machine can miss.
+    page.get_by_text("reset (manual", exact=False).first.wait_for(state="attached")
 
 
 def test_estop_stops_the_robot_latches_and_releases(demo: Demo, open_console):

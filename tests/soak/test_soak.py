@@ -60,7 +60,7 @@ def test_short_soak_with_every_fault(tmp_path):
         "browsers",
     }
     assert summary["crashes"] == 0
-    assert summary["drive_frames_while_stale_or_estop"] == 0
+    assert summary["drive_frames_while_stale_or_estop"] == 0, summary["drive_frames_by_window"]
     assert summary["watchdog_violations"] == 0, summary["motors_drive_age_max_s"]
     assert summary["recordings"] >= 2 and summary["recordings_unreadable"] == 0
     assert summary["harness_errors"] == []
