@@ -26,7 +26,13 @@ Threads (docs/architecture.md, "Threads"):
 
 Several browsers share one GUI: viser mirrors a slider moved in one browser to
 the others, and the render thread reconciles every slider with the
-controller's parameters (so a change made over MQTT shows up too). Setting a
+controller's parameters (so a change made over MQTT shows up too). In a shared
+room each browser has its own "Follow user" (viser's per-client GUI): the
+shared scene follows the first user, and a browser following another user (or
+none) gets its own copy of the nodes that choice moves, drawn for it alone
+(:class:`_Browser`), so its choice changes nothing another browser sees and
+costs nothing while every browser follows the first user. The panels and
+plots stay the room's (the first user's figures, every user's BiPs). Setting a
 slider from Python fires its own ``on_update`` with ``event.client is None``;
 those events are ignored, so syncing never echoes back as a command.
 
@@ -56,7 +62,7 @@ from console.geometry import TimeSeries
 from console.questionnaire import PRESENCE_ITEMS, QuestionnaireForm
 from console.remote import ControllerLink, LiveState, RemoteQuestionnaire, follow
 from console.scene import TRAIL_EVERY, SceneRenderer
-from console.view import PLOT_KEYS, frame_from_state
+from console.view import PLOT_KEYS, frame_from_state, room_frame
 from controller.core.city import City
 from controller.core.events import Event
 from controller.core.params import SCHEMA, Params, ParamSpec
@@ -219,9 +225,9 @@ class Console(ServedApp):
         self._inflight_lock = threading.Lock()
         self._slider_seen: dict[str, Any] = {}  # each slider's value at the last sync pass
         self._last_snap: LiveState | None = None
-        self._follow_request: str | None = None
-        self.follow_user: str | None = None
-        """The user followed (``None``: the controller's first, or its only, user)."""
+        self._browsers: dict[int, _Browser] = {}
+        """Each connected browser's choice of user (viser's threads add and drop them)."""
+        self._browsers_lock = threading.Lock()
         self._user_ids: tuple[str, ...] = ()
         self._frame = 0
         self._session_number = -1
@@ -324,14 +330,8 @@ class Console(ServedApp):
         self.b_estop.on_click(lambda e: self._estop(e.client_id, True, "E-stop button"))
         self.b_release.on_click(lambda e: self._estop(e.client_id, False, "Release e-stop"))
         self.b_reset.on_click(self._manual_reset)
-        self.d_follow = gui.add_dropdown(
-            "Follow user",
-            ("u1",),
-            visible=False,
-            hint="The user the scene, plots, health and manual reset are about (a shared "
-            "room); the others are drawn in their own colours, labelled.",
-        )
-        self.d_follow.on_update(self._follow_changed)
+        self.server.on_client_connect(self._client_connected)
+        self.server.on_client_disconnect(self._client_disconnected)
         self.c_estop = gui.add_command(
             "E-stop",
             hotkey="E",
@@ -461,56 +461,84 @@ class Console(ServedApp):
         """
         raw = self.link.poll()
         self._show_replies()
-        changed = self._take_follow_request()
+        with self._browsers_lock:
+            browsers = list(self._browsers.values())
+        changed = [b for b in browsers if b.take_request(self._user_ids)]
         if raw is None or (raw is self._last_snap and not changed):
             return
         self._last_snap = raw
         slow = panels or self._frame % 4 == 0
         self._frame += 1
         if raw.user_ids != self._user_ids:
-            self._set_users(raw.user_ids)
-        snap = follow(raw, self.follow_user)
-        frame = frame_from_state(snap)
+            self._set_users(raw.user_ids, browsers)
+        frame = frame_from_state(raw)
         with self.server.atomic():
             self.scene.accumulate_trails(frame)
             self.scene.draw(frame)
-            if self._frame % TRAIL_EVERY == 0:
+            trails = self._frame % TRAIL_EVERY == 0
+            if trails:
                 self.scene.send_trails()
-            self._sample_plots(snap)
+            for browser in browsers:
+                if browser.user is not None:
+                    self._draw_for(browser, raw, trails or browser in changed)
+                elif browser.overlay is not None:  # back to the shared scene
+                    browser.overlay.remove()
+                    browser.overlay = None
+            self._sample_plots(raw)
             if slow:
-                self._render_panels(snap)
+                self._render_panels(raw)
         self.renders += 1
 
-    def _set_users(self, user_ids: tuple[str, ...]) -> None:
+    def _draw_for(self, browser: _Browser, raw: LiveState, trails: bool) -> None:
+        """Draw one browser's own user (or none) over the shared scene, for it alone."""
+        if browser.overlay is None:
+            browser.overlay = SceneRenderer(
+                browser.client,
+                self.room,
+                self.city,
+                zones=(raw.params.reset_buffer_m, raw.params.guidance_trigger_distance_m),
+                trail_points=self.scene.trail_p.capacity,
+                overlay=self.scene.layer_on,
+            )
+        frame = frame_from_state(follow(raw, browser.user)) if browser.user else room_frame(raw)
+        overlay = browser.overlay
+        overlay.accumulate_trails(frame)
+        overlay.draw(frame)
+        if trails:
+            overlay.send_trails()
+
+    def _set_users(self, user_ids: tuple[str, ...], browsers: list[_Browser]) -> None:
         """The controller's users changed (first state, or another controller)."""
         self._user_ids = user_ids
-        if self.follow_user not in user_ids:
-            self.follow_user = None
-        self.d_follow.options = user_ids
-        self.d_follow.value = self.follow_user or user_ids[0]  # type: ignore[misc]
-        self.d_follow.visible = len(user_ids) > 1
+        for browser in browsers:
+            browser.set_users(user_ids)
+
+    def _client_connected(self, client: viser.ClientHandle) -> None:
+        """On viser's thread: this browser's own "Follow user" (the first user at first)."""
+        browser = _Browser(client, order=self.b_reset.order + 0.5)
+        browser.set_users(self._user_ids or ("u1",))
+        with self._browsers_lock:
+            self._browsers[client.client_id] = browser
+
+    def _client_disconnected(self, client: viser.ClientHandle) -> None:
+        with self._browsers_lock:
+            self._browsers.pop(client.client_id, None)
+
+    def browser_user(self, client_id: int) -> str | None:
+        """Whom a browser follows: a user id, ``""`` for none, ``None`` for the first."""
+        browser = self._browsers.get(client_id)
+        return None if browser is None else browser.user
 
     def _manual_reset(self, event: Any) -> None:
-        user = self.follow_user
+        user = self.browser_user(event.client_id)
+        if user == "":
+            if event.client is not None:
+                event.client.add_notification(
+                    "Manual reset", "Follow a user first: the reset is theirs.", color="red"
+                )
+            return
         what = "Manual reset" if user is None else f"Manual reset of {user}"
         self._submit("reset", {}, event.client_id, what, user=user)
-
-    def _follow_changed(self, event: Any) -> None:
-        """On viser's thread: only note the choice; the render thread takes it."""
-        self._follow_request = str(self.d_follow.value)
-
-    def _take_follow_request(self) -> bool:
-        """Follow the user chosen in the dropdown; True when that changed who is followed."""
-        value, self._follow_request = self._follow_request, None
-        if value is None or value not in self._user_ids:
-            return False
-        new = None if value == self._user_ids[0] else value
-        if new == self.follow_user:
-            return False
-        self.follow_user = new
-        self._last_yaw = None
-        self._series = TimeSeries(PLOT_KEYS, self._series.capacity)  # another user's plots
-        return True
 
     def _sample_plots(self, snap: LiveState) -> None:
         out = snap.outputs
@@ -713,6 +741,59 @@ class Console(ServedApp):
                 stamp = time.strftime("%H:%M:%S", time.localtime(t_unix))
                 self._log_lines.appendleft(f"`{stamp}` {line}")
         self._set_text("log", self.m_log, "  \n".join(self._log_lines) or "*no events yet*")
+
+
+NO_USER = "none"
+"""The "Follow user" choice of no user: every user drawn alike, no city under the room."""
+
+
+class _Browser:
+    """One browser's "Follow user": its dropdown (viser's per-client GUI) and, while it
+    follows anyone but the first user, its own :class:`SceneRenderer` overlay.
+
+    The dropdown's callback runs on viser's thread and only notes the choice;
+    the render thread takes it (:meth:`take_request`) and owns ``overlay``.
+    """
+
+    def __init__(self, client: viser.ClientHandle, *, order: float) -> None:
+        self.client = client
+        self.user: str | None = None
+        """A user id, ``""`` for none, ``None`` for the first user (the shared scene)."""
+        self.overlay: SceneRenderer | None = None
+        self._request: str | None = None
+        self.dropdown = client.gui.add_dropdown(
+            "Follow user",
+            ("u1",),
+            visible=False,
+            order=order,
+            hint="The user this browser's scene and manual reset are about (a shared room; "
+            "other browsers choose their own); the others are drawn in their own colours, "
+            f"labelled. '{NO_USER}': every user alike, without the city.",
+        )
+        self.dropdown.on_update(self._changed)
+
+    def _changed(self, event: Any) -> None:
+        if event.client is not None:  # not our own set_users
+            self._request = str(self.dropdown.value)
+
+    def set_users(self, user_ids: tuple[str, ...]) -> None:
+        if self.user and self.user not in user_ids:
+            self.user = None
+        self.dropdown.options = (*user_ids, NO_USER)
+        self.dropdown.value = (  # type: ignore[misc]
+            NO_USER if self.user == "" else self.user or user_ids[0]
+        )
+        self.dropdown.visible = len(user_ids) > 1
+
+    def take_request(self, user_ids: tuple[str, ...]) -> bool:
+        """Follow the user chosen; True when that changed whom this browser follows."""
+        value, self._request = self._request, None
+        if value is None or not user_ids or (value != NO_USER and value not in user_ids):
+            return False
+        new = "" if value == NO_USER else None if value == user_ids[0] else value
+        changed = new != self.user
+        self.user = new
+        return changed
 
 
 def _bold(text: str, bold: bool) -> str:

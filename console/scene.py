@@ -28,7 +28,7 @@ from console.geometry import (
     ring_segments,
     tension_color,
 )
-from console.view import OtherUserFrame, SceneFrame
+from console.view import SceneFrame
 from controller.core.city import OBSTACLE_MIN_HEIGHT_M, City
 from controller.core.frames import wxyz_from_yaw
 from controller.core.room import Room
@@ -56,6 +56,9 @@ USER_COLORS = ((70, 120, 240), (40, 170, 90), (190, 70, 200), (230, 150, 30))
 """One colour per user of a shared room, in the controller's user order (the first is
 the single user's blue); a user's robot and dog carry the same colour."""
 
+OTHER_NODES = ("user", "robot", "dog", "leash")
+"""The top nodes of another user (:meth:`SceneRenderer._other_nodes`)."""
+
 TRAIL_EVERY = 8
 """Trails are sent every this many render frames (2.5 Hz at 20 Hz)."""
 
@@ -80,18 +83,27 @@ class SceneRenderer:
     ``zones`` are the initial ``(reset_buffer_m, guidance_trigger_distance_m)``;
     the zones are redrawn when a frame brings other values. ``trail_points``
     is the capacity of each trail.
+
+    ``overlay`` is another renderer's layer switches: this one then draws on one
+    browser (``server`` is a ``viser.ClientHandle``) only the nodes that depend
+    on who is followed (the city's frame, the user, robot, dog, leash, trails,
+    the other users), under the same names, so for that browser they shadow the
+    shared ones (viser 1.1's client-scoped nodes) while the room, the city's
+    meshes and every other browser keep the shared scene.
     """
 
     def __init__(
         self,
-        server: viser.ViserServer,
+        server: viser.ViserServer | viser.ClientHandle,
         room: Room,
         city: City | None,
         *,
         zones: tuple[float, float],
         trail_points: int = 1200,
+        overlay: dict[str, bool] | None = None,
     ) -> None:
-        self.server = server
+        self.server: Any = server
+        self.overlay = overlay is not None
         self.room = room
         self.city = city
         self.trail_p = Trail(trail_points, min_step_m=0.05, z_m=0.03)
@@ -99,7 +111,9 @@ class SceneRenderer:
         self._trail_sent = (-1, -1)
         self._trail_key: int | None = None
         self._layer_nodes: dict[str, list[Any]] = {name: [] for name in LAYERS}
-        self._layer_on: dict[str, bool] = dict.fromkeys(LAYERS, True)
+        self.layer_on: dict[str, bool] = (
+            overlay if overlay is not None else dict.fromkeys(LAYERS, True)
+        )
         self._present: dict[int, bool] = {}
         self._layer_of: dict[int, str] = {}
         self._zones_for = zones
@@ -119,9 +133,16 @@ class SceneRenderer:
     def _show(self, handle: Any, present: bool) -> None:
         """Visible when its data exists and its layer is on."""
         self._present[id(handle)] = present
-        handle.visible = present and self._layer_on[self._layer_of[id(handle)]]
+        handle.visible = present and self.layer_on[self._layer_of[id(handle)]]
 
     def _build(self, zones: tuple[float, float]) -> None:
+        if not self.overlay:
+            self._build_room(zones)
+        self._build_bodies()
+
+    def _build_room(self, zones: tuple[float, float]) -> None:
+        """What no browser's choice of user changes: lights, the room (and, in
+        :meth:`_build_bodies`, the city's meshes)."""
         scene = self.server.scene
         room = self.room
         scene.set_up_direction("+z")
@@ -176,8 +197,12 @@ class SceneRenderer:
             scene.add_label("/room/label", f"room {room.name}", position=(xmin, ymax + 0.15, 0.0)),
         )
 
+    def _build_bodies(self) -> None:
+        """The nodes a frame moves (an overlay's shadow the shared ones of the same name)."""
+        scene = self.server.scene
         self.h_city = scene.add_frame("/room/city", show_axes=False)
-        self._add_city()
+        if not self.overlay:
+            self._add_city()
         self.h_trail_v = self._layer(
             "Virtual trail",
             scene.add_line_segments(
@@ -363,6 +388,25 @@ class SceneRenderer:
                 client.camera.look_at = (mx, my, 0.0)
                 client.camera.position = self._perspective_eye()
 
+    def remove(self) -> None:
+        """Remove an overlay's nodes (with their children): the browser sees the shared
+        scene again."""
+        handles = [
+            self.h_city,
+            self.h_trail_p,
+            self.h_user,
+            self.h_robot,
+            self.h_r_star,
+            self.h_robot_goal,
+            self.h_arc,
+            self.h_leash,
+        ]
+        handles += [nodes[key] for nodes in self._others.values() for key in OTHER_NODES]
+        for handle in handles:
+            handle.remove()
+        self._others.clear()
+        self._user_label = None
+
     # --- GUI parts both consoles share ---------------------------------------------------
     def add_plots_folder(self) -> None:
         """The "Plots" folder (call where it should appear in the panel)."""
@@ -416,9 +460,9 @@ class SceneRenderer:
 
     def _layer_toggled(self, name: str, box: Any) -> Callable[[Any], None]:
         def toggled(_: Any) -> None:
-            self._layer_on[name] = bool(box.value)
+            self.layer_on[name] = bool(box.value)
             for handle in self._layer_nodes[name]:
-                handle.visible = self._layer_on[name] and self._present.get(id(handle), True)
+                handle.visible = self.layer_on[name] and self._present.get(id(handle), True)
 
         return toggled
 
@@ -445,14 +489,14 @@ class SceneRenderer:
             self.h_trail_v.points = self.trail_v.segments()
         self._trail_sent = (self.trail_p.version, self.trail_v.version)
 
-    def _other_nodes(self, other: OtherUserFrame) -> dict[str, Any]:
+    def _other_nodes(self, user_id: str, index: int) -> dict[str, Any]:
         """The nodes of another user (made on first sight: the users of a room are fixed)."""
-        nodes = self._others.get(other.user_id)
+        nodes = self._others.get(user_id)
         if nodes is not None:
             return nodes
         scene = self.server.scene
-        color = USER_COLORS[other.index % len(USER_COLORS)]
-        base = f"/room/others/{other.user_id}"
+        color = USER_COLORS[index % len(USER_COLORS)]
+        base = f"/room/others/{user_id}"
         layer = "Other users"
         user = self._layer(layer, scene.add_frame(f"{base}/user", show_axes=False))
         body = scene.add_cylinder(
@@ -469,17 +513,17 @@ class SceneRenderer:
             color,
             thickness=0.03,
         )
-        scene.add_label(f"{base}/user/label", other.user_id, position=(0.0, 0.0, 1.95))
+        scene.add_label(f"{base}/user/label", user_id, position=(0.0, 0.0, 1.95))
         robot = self._layer(layer, scene.add_frame(f"{base}/robot", show_axes=False))
         scene.add_box(
             f"{base}/robot/body", dimensions=(0.26, 0.2, 0.1), color=color, position=(0, 0, 0.07)
         )
-        scene.add_label(f"{base}/robot/label", f"{other.user_id} robot", position=(0.0, 0.0, 0.3))
+        scene.add_label(f"{base}/robot/label", f"{user_id} robot", position=(0.0, 0.0, 0.3))
         dog = self._layer(layer, scene.add_frame(f"{base}/dog", show_axes=False))
         scene.add_box(
             f"{base}/dog/body", dimensions=(0.55, 0.22, 0.3), color=color, position=(0, 0, 0.2)
         )
-        scene.add_label(f"{base}/dog/label", f"{other.user_id} dog", position=(0.0, 0.0, 0.5))
+        scene.add_label(f"{base}/dog/label", f"{user_id} dog", position=(0.0, 0.0, 0.5))
         leash = self._layer(
             layer,
             scene.add_line_segments(
@@ -487,14 +531,14 @@ class SceneRenderer:
             ),
         )
         nodes = {"user": user, "body": body, "robot": robot, "dog": dog, "leash": leash}
-        self._others[other.user_id] = nodes
+        self._others[user_id] = nodes
         return nodes
 
     def _draw_others(self, frame: SceneFrame) -> None:
         seen = set()
         for other in frame.others:
             seen.add(other.user_id)
-            nodes = self._other_nodes(other)
+            nodes = self._other_nodes(other.user_id, other.index)
             user, robot, dog = other.user_P, other.robot, other.dog_P
             self._show(nodes["user"], user is not None)
             if user is not None:
@@ -522,7 +566,7 @@ class SceneRenderer:
                 )
         for user_id, nodes in self._others.items():  # followed now, or gone
             if user_id not in seen:
-                for key in ("user", "robot", "dog", "leash"):
+                for key in OTHER_NODES:
                     self._show(nodes[key], False)
         # The followed user is labelled too once there are others.
         label = self._user_label
@@ -541,10 +585,16 @@ class SceneRenderer:
     def draw(self, frame: SceneFrame) -> None:
         """Update every node from ``frame`` (trails excepted: see :meth:`send_trails`)."""
         self.frame = frame
+        if self.overlay:
+            # The shared scene draws this browser's user among the others: hide those
+            # nodes here; without a user followed, the city has no frame to be drawn in.
+            if frame.user_id:
+                self._other_nodes(frame.user_id, frame.user_index)
+            self.h_city.visible = frame.T_VP is not None
         if frame.others or self._others:
             self._draw_others(frame)
         zones = (frame.reset_buffer_m, frame.guidance_trigger_distance_m)
-        if zones != self._zones_for:
+        if zones != self._zones_for and not self.overlay:
             self._zones_for = zones
             self.h_reset_zone.points = self._zone(frame.reset_buffer_m)
             self.h_guidance_zone.points = self._zone(frame.guidance_trigger_distance_m)

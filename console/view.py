@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -42,6 +42,7 @@ __all__ = [
     "frame_from_snapshot",
     "frame_from_state",
     "replay_plot_data",
+    "room_frame",
 ]
 
 PLOT_KEYS = ("boundary", "rc", "tension", "injected")
@@ -241,6 +242,26 @@ def frame_from_state(state: LiveState) -> SceneFrame:
         user_index=ids.index(state.user) if state.user in ids else 0,
         others=others,
         record=state.record,
+    )
+
+
+def room_frame(state: LiveState) -> SceneFrame:
+    """``state`` following no user: every user among :attr:`SceneFrame.others` (drawn
+    alike in frame P), no followed user's body, robot or dog, and no ``T_VP`` (no
+    city is drawn under the room)."""
+    frame = frame_from_state(state._replace(user=""))
+    return replace(
+        frame,
+        T_VP=None,
+        user_P=None,
+        user_V=None,
+        robot=None,
+        r_star_xy=None,
+        robot_goal_xy=None,
+        hand=None,
+        dog=None,
+        user_id="",
+        trail_key=-1,
     )
 
 

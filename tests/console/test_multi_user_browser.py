@@ -1,9 +1,13 @@
-"""The console of a two-user demo in real headless Chromium: every user drawn, follow one."""
+"""The console of a two-user demo in real headless Chromium: every user drawn; each browser
+follows its own user."""
 
+import io
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import pytest
+from PIL import Image
 
 from tests.console.conftest import Demo, wait_until
 
@@ -33,19 +37,34 @@ def test_two_users_drawn_and_one_followed(demo: Demo, open_console):
     assert "u2" in scene._others, "u2's nodes (user, robot, dog) were not made"
     page.get_by_text("P-test-u2: BiPs", exact=False).wait_for()
 
-    # Follow u2 with the dropdown, as an experimenter would.
-    page.get_by_role("combobox", name="Follow user").click()
-    page.get_by_role("option", name="u2").click()
-    wait_until(
-        lambda: scene.frame is not None and scene.frame.user_id == "u2",
-        what="the scene to follow u2",
+    # Follow u2 with the dropdown in one browser, as an experimenter would; a second
+    # browser keeps following u1.
+    other = open_console()
+    console = demo.console
+    _choose(page, "u2")
+    browser = wait_until(
+        lambda: (
+            console.browser_user(page.client_id) == "u2"
+            and (b := console._browsers[page.client_id]).overlay is not None
+            and b.overlay.frame is not None
+            and b
+        ),
+        what="the first browser to follow u2",
     )
-    assert demo.console.follow_user == "u2"
-    assert [o.user_id for o in scene.frame.others] == ["u1"]
+    overlay = browser.overlay
+    assert overlay.frame.user_id == "u2"
+    assert [o.user_id for o in overlay.frame.others] == ["u1"]
+    # Nothing changed for the other browser: it draws the shared scene, which follows u1.
+    assert console.browser_user(other.client_id) is None
+    assert console._browsers[other.client_id].overlay is None
+    assert scene.frame.user_id == "u1"
+    assert _chosen(other) == "u1" and _chosen(page) == "u2"
+    # Each browser's city is drawn through its own user's T_VP.
+    assert overlay.frame.T_VP != scene.frame.T_VP
 
     def u2_position():
         out = demo.controller.snapshot().users[1].outputs
-        drawn = scene.frame.user_P
+        drawn = overlay.frame.user_P
         return drawn is not None and abs(drawn.x_m - out.user_P.x_m) < 0.5
 
     wait_until(u2_position, what="the followed user at u2's position")
@@ -73,3 +92,32 @@ def test_two_users_drawn_and_one_followed(demo: Demo, open_console):
         )
     else:
         pytest.fail("the manual reset of u2 was never taken")
+
+    # No user followed: every user drawn alike and no city; then back to the shared scene.
+    _choose(page, "none")
+    wait_until(
+        lambda: overlay.frame.user_id == "" and not overlay.h_city.visible,
+        what="the first browser to follow no one",
+    )
+    assert {o.user_id for o in overlay.frame.others} == {"u1", "u2"}
+    # In the browsers themselves: the first shows no city (its own hidden frame shadows
+    # the shared one, meshes and all), the second still does.
+    mine, theirs = (_pixels(p) for p in (page, other))
+    assert np.mean(np.any(np.abs(mine - theirs) > 40, axis=-1)) > 0.25
+    _choose(page, "u1")
+    wait_until(lambda: browser.overlay is None, what="the first browser back on the shared scene")
+    assert scene.frame.user_id == "u1" and _chosen(other) == "u1"
+
+
+def _choose(page, user):
+    page.get_by_role("combobox", name="Follow user").click()
+    page.get_by_role("option", name=user, exact=True).click()
+
+
+def _pixels(page):
+    png = page.locator("canvas").first.screenshot()
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
+
+
+def _chosen(page):
+    return page.get_by_role("combobox", name="Follow user").input_value()
