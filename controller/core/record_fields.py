@@ -21,9 +21,9 @@ Flags are 0/1; ``inject_kind`` is ``redirection.INJECT_*`` /
 The structured output payloads are declared here too, in :data:`PAYLOAD_FIELDS`
 (one :class:`PayloadField` per JSON member, in order) and
 :data:`PAYLOAD_OBJECTS` (the objects that are ``null`` when absent): the MQTT
-``state`` payload's ``outputs`` (each user's), ``vr/redirection`` and
-``vr/dog`` (docs/mqtt.md), which the participant page's ``frame`` carries as
-they are. :func:`payload_of` builds one from a tick's outputs with a function
+``state`` payload's ``outputs`` (each user's), ``vr/redirection``, ``vr/dog``
+and ``vr/others`` (docs/mqtt.md), which the participant page's ``frame``
+carries as they are. :func:`payload_of` builds one from a tick's outputs with a function
 compiled from the declarations, as :func:`record_of` builds the record; a
 member declared here appears in its payload with no other edit.
 """
@@ -213,9 +213,11 @@ def field_units() -> dict[str, str]:
 
 # --- the output payloads (docs/mqtt.md) ----------------------------------------------------
 
-PAYLOADS = ("outputs", "vr/redirection", "vr/dog")
+PAYLOADS = ("outputs", "vr/redirection", "vr/dog", "vr/others")
 """The payloads built from :data:`PAYLOAD_FIELDS`: ``state.outputs`` (and each
-``state.users[k].outputs``), ``vr/redirection`` and ``vr/dog``."""
+``state.users[k].outputs``), ``vr/redirection`` and ``vr/dog`` (from one tick's
+outputs ``o``), and ``vr/others`` (``o`` is what one user is shown of the
+others: a tuple of :class:`~controller.core.shared_view.ShownBody`)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -313,6 +315,18 @@ PAYLOAD_FIELDS: tuple[PayloadField, ...] = (
     ),
     PayloadField("vr/dog", ("goal", "name"), "o.dog.goal_name", when=_DOG_HERE),
     PayloadField("vr/dog", ("goal", "kind"), "o.dog.goal_kind", when=_DOG_HERE),
+    # vr/others: every other user as an avatar and their robot as their dog, co-located
+    # (controller/core/shared_view.py): the body's place in P through the viewer's T_VP
+    PayloadField("vr/others", ("t",), "round(t, 6)", "s"),
+    PayloadField(
+        "vr/others",
+        ("bodies",),
+        "[{'user': b.user_id, 'kind': b.kind, 'position': [b.x_m, b.y_m, 0.0],"
+        " 'yaw_rad': b.yaw_rad, 'velocity_mps': [b.vx_mps, b.vy_mps, 0.0]} for b in o]",
+        "m, rad, m/s",
+        "V",
+        doc="kind 'avatar' (a user, at their head's floor point) or 'dog' (their robot)",
+    ),
 )
 """Every member of the output payloads, in their JSON order."""
 

@@ -11,7 +11,9 @@ Topics (``ahg/<room>/...``; the full reference is ``docs/mqtt.md``):
 - in, QoS 1: ``cmd/reset``, ``cmd/estop``, ``cmd/params``, ``cmd/session``,
   forwarded with :meth:`ControllerPort.submit` and answered on ``cmd/ack``;
 - out: ``vr/redirection`` and ``vr/dog`` every tick (90 Hz, QoS 0, newest
-  wins), ``state`` at most ``state_rate_hz`` (30 Hz, QoS 0, newest wins),
+  wins), and with several users each user's ``vr/others`` (the other users and
+  their robots as the shared VE shows them to that user, the same way),
+  ``state`` at most ``state_rate_hz`` (30 Hz, QoS 0, newest wins),
   ``events`` (QoS 1, in order, with sequence numbers), ``status`` (retained,
   QoS 1; the Last Will says ``offline``); with :class:`BusRobotLink`,
   ``robot/drive`` (the wheel commands, for a simulated or bridged robot).
@@ -52,11 +54,13 @@ from controller.io.bus import Bus, BusMessage, ThreadSafeWake, bus_wants
 from controller.io.payloads import (
     TRACKED_BODIES,
     PayloadError,
+    SharedViews,
     Topics,
     dumps,
     encode_ack,
     encode_dog,
     encode_event,
+    encode_others,
     encode_params,
     encode_redirection,
     encode_state,
@@ -235,6 +239,7 @@ class ControllerBridge:
         self._suppressed: dict[str, int] = {}
         self._last_state_s = -math.inf
         self._event_seq = 0
+        self._shared_views = SharedViews()
         self._lock = threading.Lock()
         self._attached = False
         self._params_sent: object = None
@@ -447,6 +452,9 @@ class ControllerBridge:
                     payload = encode(user_out, wall)
                     for name in wanted:
                         bus.publish(name, payload, latest_only=True)
+            if several and bus_wants(bus, ut.others):
+                shown = self._shared_views.of(snapshot).get(uid, ())
+                bus.publish(ut.others, encode_others(shown, wall), latest_only=True)
         if snapshot.event_seq > self._event_seq:
             for seq, event in self.controller.events_since(self._event_seq):
                 bus.publish(t.events, encode_event(seq, event, wall), qos=1)

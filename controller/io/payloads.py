@@ -39,6 +39,7 @@ from typing import Any
 from controller.core.errors import InputError
 from controller.core.frames import Pose2, yaw_from_wxyz
 from controller.core.record_fields import payload_of, record_of
+from controller.core.shared_view import ShownBody, TrackedUser, shown_to
 from controller.io.strict_json import dumps
 
 __all__ = [
@@ -49,12 +50,14 @@ __all__ = [
     "TRACKED_BODIES",
     "CommandMessage",
     "PayloadError",
+    "SharedViews",
     "Topics",
     "TrackedPose",
     "dumps",
     "encode_ack",
     "encode_dog",
     "encode_event",
+    "encode_others",
     "encode_params",
     "encode_pose",
     "encode_redirection",
@@ -196,6 +199,10 @@ class Topics:
     @property
     def dog(self) -> str:
         return f"{self.prefix}vr/dog"
+
+    @property
+    def others(self) -> str:
+        return f"{self.prefix}vr/others"
 
     @property
     def state(self) -> str:
@@ -488,6 +495,63 @@ def encode_dog(out: Any, t_unix_s: float) -> bytes:
     else when there is no dog); declared in
     :data:`~controller.core.record_fields.PAYLOAD_FIELDS`."""
     return dumps(payload_of("vr/dog", out, t_unix_s))
+
+
+def encode_others(shown: tuple[ShownBody, ...], t_unix_s: float) -> bytes:
+    """``vr/others``: what one user is shown of the others (:class:`SharedViews`), each
+    body in that user's frame V; declared in
+    :data:`~controller.core.record_fields.PAYLOAD_FIELDS`."""
+    return dumps(payload_of("vr/others", shown, t_unix_s))
+
+
+class SharedViews:
+    """What each user of a snapshot is shown of the others, once per snapshot.
+
+    :func:`controller.core.shared_view.shown_to` over the snapshot's users: a
+    user's head where their tracking puts it and their robot's tracked pose
+    (neither while stale, ``tracking_timeout_s``: nothing is drawn where nobody
+    knows the body is), each through the viewer's own ``T_VP``. Velocities (m/s, P)
+    are the change of each tracked position between the last two snapshots
+    this object was given (one per consumer: the bridge, the page server).
+    Not thread-safe: one caller thread.
+    """
+
+    def __init__(self) -> None:
+        self._snap: Any = None
+        self._views: dict[str, tuple[ShownBody, ...]] = {}
+        self._last: dict[tuple[str, str], tuple[float, float, float]] = {}
+
+    def _velocity(
+        self, key: tuple[str, str], t_s: float, pose: Pose2 | None
+    ) -> tuple[float, float]:
+        if pose is None:
+            self._last.pop(key, None)
+            return 0.0, 0.0
+        last = self._last.get(key)
+        self._last[key] = (t_s, pose.x_m, pose.y_m)
+        if last is None or t_s <= last[0]:
+            return 0.0, 0.0
+        dt_s = t_s - last[0]
+        return (pose.x_m - last[1]) / dt_s, (pose.y_m - last[2]) / dt_s
+
+    def of(self, snapshot: Any) -> dict[str, tuple[ShownBody, ...]]:
+        """User id -> what that user is shown (empty without outputs or other users)."""
+        if snapshot is self._snap:
+            return self._views
+        timeout_s = snapshot.params.tracking_timeout_s
+        tracked = []
+        for u in snapshot.users:
+            hmd = u.tracking.hmd if u.tracking_ok else None
+            robot = u.tracking.robot if u.tracking.robot_age_s <= timeout_s else None
+            vx, vy = self._velocity((u.user_id, "hmd"), snapshot.t_s, hmd)
+            rvx, rvy = self._velocity((u.user_id, "robot"), snapshot.t_s, robot)
+            tracked.append(TrackedUser(u.user_id, hmd, vx, vy, robot, rvx, rvy))
+        self._views = {
+            u.user_id: () if u.outputs is None else shown_to(u.user_id, u.outputs.T_VP, tracked)
+            for u in snapshot.users
+        }
+        self._snap = snapshot
+        return self._views
 
 
 def _pose_dict(pose: Pose2 | None) -> dict[str, float] | None:

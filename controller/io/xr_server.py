@@ -18,8 +18,9 @@ sends are ``u2``'s); ``/`` is the first user's. The messages
 - server -> page: ``hello`` once (room outline in P, city URL, navigation
   task, questionnaire items, whether tracking comes from the page); ``frame``
   after every new controller tick, at most ``send_rate_hz`` (the
-  ``vr/redirection`` and ``vr/dog`` payloads of :mod:`controller.io.payloads`
-  as they are, the user's pose in the ``tracking/hmd`` format, the session);
+  ``vr/redirection``, ``vr/dog`` and ``vr/others`` payloads of
+  :mod:`controller.io.payloads` as they are, the user's pose in the
+  ``tracking/hmd`` format, the session);
   ``sync`` (clock offset), ``saved`` / ``error`` answers.
 - page -> server: ``pose`` (``{"poses": {"hmd": <tracking/hmd payload>,
   "left"?: ..., "right"?: ...}}``, one per XR frame, in frame P, stamped on the
@@ -58,9 +59,11 @@ from controller.core.events import EV_ERROR, Event
 from controller.io.bridge import BusTrackingSource
 from controller.io.payloads import (
     PayloadError,
+    SharedViews,
     TrackedPose,
     dumps,
     encode_dog,
+    encode_others,
     encode_pose,
     encode_redirection,
     parse_json,
@@ -169,6 +172,7 @@ class XrServer:
         self._clients: set[ServerConnection] = set()
         self._lock = threading.Lock()
         self._frame_cache: dict[str, tuple[Snapshot | None, str]] = {}
+        self._shared_views = SharedViews()
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -311,7 +315,8 @@ class XrServer:
         sender = asyncio.create_task(self._send_frames(ws, user), name="xr-send")
         last_error = [-math.inf]
         try:
-            await ws.send(dumps({"type": "hello", "user": user, **self.hello}).decode())
+            hello = {"type": "hello", "user": user, "users": list(self.users), **self.hello}
+            await ws.send(dumps(hello).decode())
             async for message in ws:
                 reply = await self._on_message(user, message, last_error)
                 if reply is not None:
@@ -394,13 +399,15 @@ class XrServer:
         }
         parts = [dumps(head).decode()[:-1]]
         if out is None:
-            parts.append(',"redirection":null,"dog":null,"hmd":null}')
+            parts.append(',"redirection":null,"dog":null,"hmd":null,"others":null}')
         else:
             user_P = out.user_P
             hmd = "null" if user_P is None else encode_pose(wall, user_P).decode()
+            shown = self._shared_views.of(snap).get(user, ())
             parts.append(
                 f',"redirection":{encode_redirection(out, wall).decode()}'
-                f',"dog":{encode_dog(out, wall).decode()},"hmd":{hmd}}}'
+                f',"dog":{encode_dog(out, wall).decode()},"hmd":{hmd}'
+                f',"others":{encode_others(shown, wall).decode()}}}'
             )
         text = "".join(parts)
         self._frame_cache[user] = (snap, text)

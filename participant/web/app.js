@@ -164,11 +164,11 @@ function buildGoal(task) {
   return group;
 }
 
-function buildDog() {
+function buildDog(name = "dog", furColor = 0xb07a3c, parent = world) {
   // A procedural dog, forward +x, up +z, about 0.5 m tall; legs swing with the distance walked.
   const dog = new THREE.Group();
-  dog.name = "dog";
-  const fur = new THREE.MeshStandardMaterial({ color: 0xb07a3c, roughness: 0.9 });
+  dog.name = name;
+  const fur = new THREE.MeshStandardMaterial({ color: furColor, roughness: 0.9 });
   const dark = new THREE.MeshStandardMaterial({ color: 0x3a2a1a, roughness: 0.9 });
   const body = new THREE.Mesh(new THREE.BoxGeometry(0.6, 0.26, 0.26), fur);
   body.position.z = 0.42;
@@ -192,22 +192,25 @@ function buildDog() {
   }
   dog.userData = { legs, tail, phase: 0, lastX: null, lastY: null };
   dog.visible = false;
-  world.add(dog);
+  parent.add(dog);
   return dog;
 }
 const dog = buildDog();
 
 function animateDog(d, dtS) {
-  const u = dog.userData;
   if (!d || !d.present) {
     dog.visible = false;
     return;
   }
+  placeDog(dog, d.position, d.yaw_rad, Math.abs(d.speed_mps || 0), dtS);
+}
+
+function placeDog(dog, position, yawRad, speed, dtS) {
+  const u = dog.userData;
   dog.visible = true;
-  dog.position.set(d.position[0], d.position[1], 0);
-  dog.rotation.set(0, 0, d.yaw_rad);
+  dog.position.set(position[0], position[1], 0);
+  dog.rotation.set(0, 0, yawRad);
   // Walk cycle: one stride (two steps) per 0.6 m walked, swing amplitude with speed.
-  const speed = Math.abs(d.speed_mps || 0);
   u.phase += (2 * Math.PI * speed * dtS) / 0.6;
   const amp = Math.min(0.6, speed * 0.5);
   u.legs.forEach((hip, i) => {
@@ -215,6 +218,100 @@ function animateDog(d, dtS) {
     hip.rotation.y = sign * amp * Math.sin(u.phase);
   });
   u.tail.rotation.z = 0.4 * Math.sin(u.phase * 2 + (speed < 0.05 ? performance.now() / 150 : 0));
+}
+
+// --- the other users of a shared room (vr/others, docs/xr.md "Several users") --------------
+// Each other user as an avatar and their robot as their dog, drawn where the body is in the
+// room (the controller maps it through this user's own T_VP: the bodies are in V already).
+// One colour per user in the controller's user order, as the console draws them.
+const USER_COLORS = [0x4678f0, 0x28aa5a, 0xbe46c8, 0xe6961e];
+const others = new THREE.Group();
+others.name = "others";
+world.add(others);
+const otherBodies = new Map(); // "avatar-u2" / "dog-u2" -> Object3D
+
+function userColor(id) {
+  const users = (ahg.hello && ahg.hello.users) || [];
+  const k = Math.max(0, users.indexOf(id));
+  return USER_COLORS[k % USER_COLORS.length];
+}
+
+function labelSprite(text, color) {
+  const canvas = document.createElement("canvas");
+  canvas.width = 256;
+  canvas.height = 64;
+  const g = canvas.getContext("2d");
+  g.fillStyle = "rgba(20, 24, 30, 0.75)";
+  g.fillRect(0, 0, 256, 64);
+  g.fillStyle = `#${color.toString(16).padStart(6, "0")}`;
+  g.font = "bold 40px system-ui, sans-serif";
+  g.textAlign = "center";
+  g.textBaseline = "middle";
+  g.fillText(text, 128, 32, 240);
+  const sprite = new THREE.Sprite(
+    new THREE.SpriteMaterial({ map: new THREE.CanvasTexture(canvas), depthWrite: false }),
+  );
+  sprite.scale.set(0.6, 0.15, 1);
+  return sprite;
+}
+
+function buildAvatar(id) {
+  // A simple figure, forward +x, up +z, 1.75 m: body, head, a nose for the heading, a label.
+  const color = userColor(id);
+  const avatar = new THREE.Group();
+  avatar.name = `avatar-${id}`;
+  const mat = new THREE.MeshStandardMaterial({ color, roughness: 0.7 });
+  const body = new THREE.Mesh(new THREE.CylinderGeometry(0.18, 0.22, 1.35, 16), mat);
+  body.rotation.x = Math.PI / 2; // cylinder axis y -> z
+  body.position.z = 0.68;
+  const head = new THREE.Mesh(new THREE.SphereGeometry(0.13, 16, 12), mat);
+  head.position.z = 1.58;
+  const nose = new THREE.Mesh(
+    new THREE.BoxGeometry(0.1, 0.05, 0.05),
+    new THREE.MeshStandardMaterial({ color: 0x202020 }),
+  );
+  nose.position.set(0.14, 0, 1.58);
+  const label = labelSprite(id, color);
+  label.position.z = 1.95;
+  avatar.add(body, head, nose, label);
+  others.add(avatar);
+  return avatar;
+}
+
+function otherBody(kind, id) {
+  const key = `${kind}-${id}`;
+  let body = otherBodies.get(key);
+  if (!body) {
+    if (kind === "avatar") {
+      body = buildAvatar(id);
+    } else {
+      // The dog model, its fur tinted with the user's colour.
+      const fur = new THREE.Color(0xb07a3c).lerp(new THREE.Color(userColor(id)), 0.6);
+      body = buildDog(key, fur.getHex(), others);
+      const label = labelSprite(`${id}'s dog`, userColor(id));
+      label.position.z = 0.95;
+      body.add(label);
+    }
+    otherBodies.set(key, body);
+  }
+  return body;
+}
+
+function drawOthers(o, dtS) {
+  const seen = new Set();
+  for (const b of (o && o.bodies) || []) {
+    const body = otherBody(b.kind, b.user);
+    seen.add(body);
+    const speed = Math.hypot(b.velocity_mps[0], b.velocity_mps[1]);
+    if (b.kind === "dog") {
+      placeDog(body, b.position, b.yaw_rad, speed, dtS);
+    } else {
+      body.visible = true;
+      body.position.set(b.position[0], b.position[1], 0);
+      body.rotation.set(0, 0, b.yaw_rad);
+    }
+  }
+  for (const body of otherBodies.values()) if (!seen.has(body)) body.visible = false;
 }
 
 // Turn prompt during a reset: an arrow in front of the eyes, pointing the way to turn.
@@ -409,6 +506,7 @@ function onFrame(f) {
     if (r.reset) arrow.rotation.z = r.reset.direction > 0 ? Math.PI : 0; // +1: turn left
   }
   animateDog(f.dog, dtS);
+  drawOthers(f.others, dtS);
   const s = f.session;
   if (wasRunning && !s.running) endOfSession();
   if (s.running) wasEnded = false;

@@ -314,3 +314,61 @@ def test_clock_offset_comes_from_the_worker(still_rig: LiveXrRig, new_page: Any)
     offset_s, rtt_s, errors = page.evaluate("[ahg.clockOffsetS, ahg.rttS, ahg.errors]")
     assert errors == []
     assert abs(offset_s) <= 0.75 * rtt_s + 0.001
+
+
+def test_each_page_shows_the_other_user_and_their_dog_where_they_are(
+    still_rig2: LiveXrRig, new_page: Any
+) -> None:
+    """u1's page draws u2 as an avatar and u2's robot as u2's dog, each at its place in the
+    room mapped through u1's own T_VP (docs/xr.md, "Several users"): the frame's
+    ``others`` is the vr/others payload, and the page puts the bodies where it says."""
+    rig = still_rig2
+    controller = rig.controller
+    page = new_page(rig.url + "u1/")
+    # u2 stands 2.5 m in front of u1 and u2's robot 1.6 m ahead, a little to the left,
+    # so both are in u1's first-person view; u1's own robot is behind u1.
+    ahead = Transform2(HMD.yaw_rad, HMD.x_m, HMD.y_m)
+    hmd = {"u1": HMD, "u2": ahead.apply_pose(Pose2(2.5, 0.0, math.pi))}
+    robot = {
+        "u1": ahead.apply_pose(Pose2(-1.0, 0.0, 0.0)),
+        "u2": ahead.apply_pose(Pose2(1.6, 0.4, 1.0)),
+    }
+    T_VP = {"u1": A, "u2": Transform2(-0.4, 40.0, 20.0)}
+    controller.submit(Command("session", {"action": "start", "participant": "p"}, who="test"))
+    for _ in range(2):  # the move first, then standing still: exactly these T_VP
+        for k, user in enumerate(("u1", "u2")):
+            rig.sources[user].offer("hmd", hmd[user], time.time())
+            rig.sources[user].offer("robot", robot[user], time.time())
+            controller.set_state(k, controller.states[k]._replace(T_VP=T_VP[user]))
+        controller.tick(time.monotonic())
+    snap = controller.snapshot()
+    T_u1 = snap.users[0].outputs.T_VP
+    assert tuple(T_u1) == pytest.approx(tuple(A))
+    page.wait_for_function(f"ahg.frame && ahg.frame.t_s === {snap.t_s!r}")
+    rendered = page.evaluate("ahg.rendered")
+    page.wait_for_function(f"ahg.rendered > {rendered + 1}")
+
+    expected = {"avatar": T_u1.apply_pose(hmd["u2"]), "dog": T_u1.apply_pose(robot["u2"])}
+    bodies = page.evaluate("ahg.frame.others.bodies")
+    assert [(b["user"], b["kind"]) for b in bodies] == [("u2", "avatar"), ("u2", "dog")]
+    for b in bodies:
+        want = expected[b["kind"]]
+        assert b["position"][:2] == pytest.approx([want.x_m, want.y_m], abs=1e-6)
+        assert wrap_angle(b["yaw_rad"] - want.yaw_rad) == pytest.approx(0.0, abs=1e-6)
+    for kind, want in expected.items():
+        visible, x, y, yaw = page.evaluate(
+            f"(() => {{ const o = ahg.scene.getObjectByName('{kind}-u2');"
+            " return [o.visible, o.position.x, o.position.y, o.rotation.z]; })()"
+        )
+        assert visible is True
+        assert (x, y) == pytest.approx((want.x_m, want.y_m), abs=1e-5)
+        assert wrap_angle(yaw - want.yaw_rad) == pytest.approx(0.0, abs=1e-5)
+    # Not u1 themselves, and not in u2's own city place: u2 is drawn beside u1 in u1's city.
+    assert page.evaluate("ahg.scene.getObjectByName('avatar-u1') === undefined") is True
+    assert math.dist(expected["avatar"][:2], T_VP["u2"].apply_pose(hmd["u2"])[:2]) > 5.0
+    # And in the picture: the two bodies are in u1's view (hiding them changes it).
+    shown = canvas(page)
+    page.evaluate("ahg.scene.getObjectByName('others').visible = false")
+    rendered = page.evaluate("ahg.rendered")
+    page.wait_for_function(f"ahg.rendered > {rendered + 1}")
+    assert diff(shown, canvas(page)) > 0.01
