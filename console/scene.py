@@ -591,6 +591,11 @@ class SceneRenderer:
             if frame.user_id:
                 self._other_nodes(frame.user_id, frame.user_index)
             self.h_city.visible = frame.T_VP is not None
+            # The layer switches are the shared renderer's (it applies them to its own
+            # nodes): apply them here too (viser sends only what changed).
+            for name, handles in self._layer_nodes.items():
+                for handle in handles:
+                    handle.visible = self.layer_on[name] and self._present.get(id(handle), True)
         if frame.others or self._others:
             self._draw_others(frame)
         zones = (frame.reset_buffer_m, frame.guidance_trigger_distance_m)

@@ -36,6 +36,7 @@ from controller.io.payloads import topic_matches
 __all__ = [
     "Bus",
     "BusHealth",
+    "BusHooks",
     "BusMessage",
     "FanoutBus",
     "Handler",
@@ -104,6 +105,28 @@ class Subscriptions:
     def __len__(self) -> int:
         with self._lock:
             return len(self._rows)
+
+
+class BusHooks:
+    """A bus's ``on_connect`` and ``on_stop`` hooks (the broker's and the local socket's).
+
+    :meth:`run` calls each hook of a list in order; one that raises is logged on
+    ``log`` (``"<what> %r failed"``) and the rest still run, so a broken hook
+    cannot keep a bus from connecting or from sending its last words.
+    """
+
+    def __init__(self, log: logging.Logger, what: str = "bus hook") -> None:
+        self.connect: list[Callable[[], None]] = []
+        self.stop: list[Callable[[], None]] = []
+        self._log = log
+        self._what = what
+
+    def run(self, hooks: list[Callable[[], None]]) -> None:
+        for hook in list(hooks):
+            try:
+                hook()
+            except Exception:
+                self._log.exception("%s %r failed", self._what, hook)
 
 
 @dataclass(frozen=True, slots=True)

@@ -49,7 +49,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
-from controller.io.bus import BusHealth, BusMessage, Handler, Subscriptions
+from controller.io.bus import BusHealth, BusHooks, BusMessage, Handler, Subscriptions
 from controller.io.payloads import topic_matches
 
 __all__ = [
@@ -180,20 +180,6 @@ class _Outbox:
             return len(self.fifo) + len(self.latest)
 
 
-class _Hooks:
-    def __init__(self) -> None:
-        self.connect: list[Callable[[], None]] = []
-        self.stop: list[Callable[[], None]] = []
-
-    @staticmethod
-    def run(hooks: list[Callable[[], None]]) -> None:
-        for hook in list(hooks):
-            try:
-                hook()
-            except Exception:
-                log.exception("bus hook %r failed", hook)
-
-
 class _Connection(asyncio.Protocol):
     """One console attached to the server."""
 
@@ -253,7 +239,7 @@ class LocalBusServer:
         self._subs = Subscriptions(log)
         self._retained: dict[str, bytes] = {}
         self._clients: list[_Connection] = []
-        self._hooks = _Hooks()
+        self._hooks = BusHooks(log)
         self._lock = threading.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
@@ -352,11 +338,11 @@ class LocalBusServer:
         finally:
             os.umask(old_umask)
         self._serving = True
-        _Hooks.run(self._hooks.connect)
+        self._hooks.run(self._hooks.connect)
         try:
             await stop.wait()
         finally:
-            _Hooks.run(self._hooks.stop)
+            self._hooks.run(self._hooks.stop)
             self._flush()  # the last words (retained offline status) go out now
             self._serving = False
             self._server.close()
@@ -460,7 +446,7 @@ class LocalBusClient:
         self.backoff_s = backoff_s
         self.backoff_max_s = backoff_max_s
         self._subs = Subscriptions(log)
-        self._hooks = _Hooks()
+        self._hooks = BusHooks(log)
         self._outbox = _Outbox()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
@@ -562,7 +548,7 @@ class LocalBusClient:
         try:
             for pattern, _qos in self._subs.patterns():
                 writer.write(encode_frame(KIND_SUBSCRIBE, pattern))
-            _Hooks.run(self._hooks.connect)
+            self._hooks.run(self._hooks.connect)
             wake.set()
             read_task = asyncio.create_task(self._read(reader), name="localbus-reader")
             stop_task = asyncio.create_task(stop.wait(), name="localbus-stop")
@@ -579,7 +565,7 @@ class LocalBusClient:
                         writer.write(data)
                         await writer.drain()
                 if stop.is_set():
-                    _Hooks.run(self._hooks.stop)
+                    self._hooks.run(self._hooks.stop)
                     data = self._outbox.take()
                     if data:
                         writer.write(data)

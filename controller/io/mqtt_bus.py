@@ -38,7 +38,7 @@ import aiomqtt
 from paho.mqtt.subscribeoptions import SubscribeOptions
 
 from controller.core.errors import InputError
-from controller.io.bus import BusHealth, BusMessage, Handler, Subscriptions
+from controller.io.bus import BusHealth, BusHooks, BusMessage, Handler, Subscriptions
 
 __all__ = ["BrokerConfig", "MqttBus"]
 
@@ -197,8 +197,7 @@ class MqttBus:
         self.will = will
         self._pending = _Pending(queue_len)
         self._subs = Subscriptions(log)
-        self._connect_hooks: list[Callable[[], None]] = []
-        self._stop_hooks: list[Callable[[], None]] = []
+        self._hooks = BusHooks(log, "MQTT hook")
         self._wake: asyncio.Event | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
@@ -239,10 +238,10 @@ class MqttBus:
         self._subs.add(pattern, handler, qos)
 
     def on_connect(self, hook: Callable[[], None]) -> None:
-        self._connect_hooks.append(hook)
+        self._hooks.connect.append(hook)
 
     def on_stop(self, hook: Callable[[], None]) -> None:
-        self._stop_hooks.append(hook)
+        self._hooks.stop.append(hook)
 
     @property
     def connected(self) -> bool:
@@ -339,7 +338,7 @@ class MqttBus:
                     )
                 else:
                     await client.subscribe(pattern, qos=qos)
-            self._run_hooks(self._connect_hooks)
+            self._hooks.run(self._hooks.connect)
             async with asyncio.TaskGroup() as tg:
                 reader = tg.create_task(self._reader(client), name="mqtt-reader")
                 writer = tg.create_task(self._writer(client), name="mqtt-writer")
@@ -347,7 +346,7 @@ class MqttBus:
                 # Shutdown: queue the last words, let the writer send what is queued and
                 # leave its loop (not only cancellation: Python 3.11's wait_for, used inside
                 # aiomqtt, can swallow a cancel that races a completed publish).
-                self._run_hooks(self._stop_hooks)
+                self._hooks.run(self._hooks.stop)
                 self._closing = True
                 wake = self._wake
                 assert wake is not None
@@ -363,13 +362,6 @@ class MqttBus:
                     )
                 writer.cancel()
                 reader.cancel()
-
-    def _run_hooks(self, hooks: list[Callable[[], None]]) -> None:
-        for hook in list(hooks):
-            try:
-                hook()
-            except Exception:
-                log.exception("MQTT hook %r failed", hook)
 
     async def _reader(self, client: aiomqtt.Client) -> None:
         async for message in client.messages:
