@@ -7,12 +7,12 @@ the docs and the tests use it there); a wheel carries the same tree as
 ``importlib.resources``. Every file under ``assets/`` is included (a glob,
 not a list), except build output of the firmware.
 
-It also compiles the pure core (``controller/core``) with mypyc when it can
-(docs/architecture.md, "Compiled core"): a build with a C compiler gets C
-extensions beside the ``.py`` files; without a compiler, without mypyc, or
-with ``AHG_PURE=1`` set at build time the package is pure Python, with a
-one-line notice. ``controller/core/__init__.py`` decides at import time
-which of the two runs.
+It also compiles the pure core (``controller/core``) and the simulator's per-tick
+modules (``controller/sim``) with mypyc when it can (docs/architecture.md, "Compiled
+core"): a build with a C compiler gets C extensions beside the ``.py`` files; without a
+compiler, without mypyc, or with ``AHG_PURE=1`` set at build time the package is pure
+Python, with a one-line notice. ``controller/core/__init__.py`` and
+``controller/sim/__init__.py`` decide at import time which of the two runs.
 """
 
 from __future__ import annotations
@@ -28,11 +28,35 @@ from setuptools import find_packages, setup
 from setuptools.command.build_ext import build_ext
 
 HERE = Path(__file__).resolve().parent
-CORE = HERE / "controller" / "core"
-NOT_COMPILED = {"__init__.py", "params.py", "registry.py", "assets.py", "city.py", "city_cache.py"}
-"""Core modules left pure: ``params`` (the schema machinery: dataclass field
-introspection, not on the per-tick path), ``registry`` (entry points),
-``assets``, ``city`` and ``city_cache`` (file and trimesh I/O at start-up)."""
+COMPILED_PACKAGES: dict[str, frozenset[str]] = {
+    "controller/core": frozenset(
+        {"__init__.py", "params.py", "registry.py", "assets.py", "city.py", "city_cache.py"}
+    ),
+    "controller/sim": frozenset(
+        {
+            "__init__.py",
+            "body.py",
+            "noise.py",
+            "emulated_robot.py",
+            "robot_emulator.py",
+            "track_sim.py",
+            "record.py",
+            "openrdw_paths.py",
+            "pathfile.py",
+        }
+    ),
+}
+"""Each compiled package and the modules left pure in it. Core: ``params`` (the schema
+machinery: dataclass field introspection, not on the per-tick path), ``registry`` (entry
+points), ``assets``, ``city`` and ``city_cache`` (file and trimesh I/O at start-up).
+Simulator: ``body`` (``runtime_checkable`` protocols: compiled, they are classes
+``typing.runtime_checkable`` rejects at import), ``noise`` (``FastRandom`` subclasses
+``random.Random``, a Python class over a C base, which a compiled class cannot extend;
+see that module), the robot emulator and
+its serial side (threads, ptys, the serial driver), ``track_sim`` (the bus), ``record``
+(the recorder), ``openrdw_paths`` and ``pathfile`` (file parsing at start-up). Both are
+built as one group (one shared library, ``controller_core__mypyc``), so the simulator's
+calls into the core are native calls."""
 STAMP_NAME = "_compiled.json"
 BUILD_COMMANDS = {"build", "build_ext", "bdist_wheel", "editable_wheel", "install", "develop"}
 
@@ -41,17 +65,27 @@ def _notice(why: str) -> None:
     print(f"active-haptic-guidance: building the pure-Python core ({why})", file=sys.stderr)
 
 
-def _compiled_sources() -> list[Path]:
-    return sorted(p for p in CORE.glob("*.py") if p.name not in NOT_COMPILED)
+def _compiled_sources() -> dict[str, list[Path]]:
+    """Each compiled package's sources to compile, by package directory."""
+    return {
+        package: sorted(p for p in (HERE / package).glob("*.py") if p.name not in pure)
+        for package, pure in COMPILED_PACKAGES.items()
+    }
 
 
-def _stamp(directory: Path, sources: list[Path]) -> None:
+def _digests(sources: list[Path]) -> dict[str, str]:
+    """Each source's SHA-256, taken when mypyc reads it: a source edited during the
+    (minutes-long) build then fails the check and runs pure, as it should."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sources}
+
+
+def _stamp(directory: Path, digests: dict[str, str]) -> None:
     """Write ``_compiled.json`` (each compiled source's SHA-256) into ``directory``."""
-    digests = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sources}
     (directory / STAMP_NAME).write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
 
 
-COMPILED: list[Path] = []
+COMPILED: dict[str, dict[str, str]] = {}
+"""Each compiled package's source digests (:func:`_digests`), by package directory."""
 
 
 def _ext_modules() -> list[Any]:
@@ -68,16 +102,17 @@ def _ext_modules() -> list[Any]:
         _notice("mypyc is not installed")
         return []
     sources = _compiled_sources()
+    digests = {package: _digests(paths) for package, paths in sources.items()}
     try:
         modules = mypycify(
-            [str(p.relative_to(HERE)) for p in sources],
+            [str(p.relative_to(HERE)) for paths in sources.values() for p in paths],
             opt_level=os.environ.get("MYPYC_OPT_LEVEL", "3"),
             group_name="controller_core",
         )
     except Exception as error:  # mypyc could not translate: build pure
         _notice(f"mypyc failed: {type(error).__name__}")
         return []
-    COMPILED[:] = sources
+    COMPILED.update(digests)
     return list(modules)
 
 
@@ -100,10 +135,12 @@ class OptionalBuildExt(build_ext):
 
     def run(self) -> None:
         super().run()  # builds in build_lib, then copies into the source tree when in place
-        if self.built and COMPILED:
-            _stamp(Path(self.build_lib) / "controller" / "core", COMPILED)
+        if not self.built:
+            return
+        for package, digests in COMPILED.items():
+            _stamp(Path(self.build_lib) / package, digests)
             if self.inplace:
-                _stamp(CORE, COMPILED)
+                _stamp(HERE / package, digests)
 
 
 setup(

@@ -23,7 +23,6 @@ from types import ModuleType
 
 _DIR = Path(__file__).resolve().parent
 _STAMP_NAME = "_compiled.json"
-_PREFIX = __name__ + "."
 
 
 def pure_reason(directory: Path = _DIR, pure_env: str | None = None) -> str:
@@ -49,7 +48,11 @@ def pure_reason(directory: Path = _DIR, pure_env: str | None = None) -> str:
 
 
 class _PureFinder(importlib.abc.MetaPathFinder):
-    """Finds ``controller.core.<name>`` as its ``.py`` file, past any extension beside it."""
+    """Finds ``<package>.<name>`` as its ``.py`` file, past any extension beside it."""
+
+    def __init__(self, package: str, directory: Path) -> None:
+        self._prefix = package + "."
+        self._dir = directory
 
     def find_spec(
         self,
@@ -57,17 +60,32 @@ class _PureFinder(importlib.abc.MetaPathFinder):
         path: Sequence[str] | None,
         target: ModuleType | None = None,
     ) -> importlib.machinery.ModuleSpec | None:
-        if not fullname.startswith(_PREFIX) or "." in fullname[len(_PREFIX) :]:
+        prefix = self._prefix
+        if not fullname.startswith(prefix) or "." in fullname[len(prefix) :]:
             return None
-        source = _DIR / (fullname[len(_PREFIX) :] + ".py")
+        source = self._dir / (fullname[len(prefix) :] + ".py")
         if not source.is_file():
             return None
         return importlib.util.spec_from_file_location(fullname, source)
 
 
-_REASON = pure_reason()
-if _REASON and (any(_DIR.glob("*.so")) or any(_DIR.glob("*.pyd"))):
-    sys.meta_path.insert(0, _PureFinder())
+def run_pure_when(reason: str, package: str, directory: Path) -> None:
+    """With a ``reason`` (:func:`pure_reason`), import ``package``'s modules (its
+    ``directory``) from their ``.py`` files, past the extensions beside them.
+    Called from the ``__init__`` of each compiled package (setup.py)."""
+    if reason and (any(directory.glob("*.so")) or any(directory.glob("*.pyd"))):
+        sys.meta_path.insert(0, _PureFinder(package, directory))
+
+
+def is_compiled(module: ModuleType) -> bool:
+    """Whether ``module`` was loaded from a C extension."""
+    loader = getattr(module, "__loader__", None)
+    return isinstance(loader, importlib.machinery.ExtensionFileLoader)
+
+
+REASON = pure_reason()
+"""Why this package's ``.py`` files run (``""``: the compiled modules do)."""
+run_pure_when(REASON, __name__, _DIR)
 
 
 def build_info() -> dict[str, object]:
@@ -75,6 +93,5 @@ def build_info() -> dict[str, object]:
     (checked on :mod:`controller.core.step` itself) and, if not, why."""
     from controller.core import step
 
-    loader = getattr(step, "__loader__", None)
-    compiled = isinstance(loader, importlib.machinery.ExtensionFileLoader)
-    return {"compiled": compiled, "pure_reason": "" if compiled else _REASON or "not compiled"}
+    compiled = is_compiled(step)
+    return {"compiled": compiled, "pure_reason": "" if compiled else REASON or "not compiled"}

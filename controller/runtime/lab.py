@@ -22,7 +22,7 @@ from controller.core.tracking import TrackingSample
 from controller.ports.control import Command, SessionInfo, Snapshot, UserPorts
 from controller.ports.link import LinkHealth
 from controller.runtime.app import Controller
-from controller.sim.planner import RoutePlanner
+from controller.sim.planner import AheadPlanner, RoutePlanner
 from controller.sim.session import SessionConfig, SimWorld
 
 __all__ = ["SimulatedLab", "simulated_controller"]
@@ -49,8 +49,16 @@ class SimulatedLab:
         self.config = config
         self.room = room
         self.city = city
-        self.planner = planner if planner is not None else RoutePlanner(city)
+        if planner is None:
+            planner = AheadPlanner(city) if config.task == "explore" else RoutePlanner(city)
+        self.planner = planner
         self.planner.prepare()  # no import or graph build in a session's tick
+        if isinstance(planner, AheadPlanner):
+            # Explore goals searched ahead, in a worker, so no tick runs a route search
+            # (docs/architecture.md, "Loop timing"); every explore walk starts here.
+            x0, y0, x1, y1 = city.bounds_xy
+            task = city.task
+            planner.start(task.start_xy if task is not None else ((x0 + x1) / 2, (y0 + y1) / 2))
         self.users_count = config.users
         self.worlds: list[SimWorld] = []
         self.controller: Controller | None = None
@@ -187,6 +195,8 @@ class SimulatedLab:
     def close(self) -> None:
         for k in range(len(self.worlds)):
             self.stop_user(k)
+        if isinstance(self.planner, AheadPlanner):
+            self.planner.close()
 
     def robot_truth(self, k: int = 0) -> Any:
         """User ``k``'s simulated robot's true state (tests, the console's ground truth)."""

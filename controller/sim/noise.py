@@ -6,6 +6,14 @@ and sway, wheel slip, tracker noise). ``random.Random.gauss`` is pure Python
 ``random.Random`` and serves ``gauss`` from blocks of 4096 standard normals
 drawn by numpy's PCG64 generator, itself seeded from this generator's own
 state, so a seed still fixes every draw.
+
+This module stays pure Python when the simulator is compiled (setup.py):
+``random.Random`` is a Python class over the C type ``_random.Random``, whose
+generator state lives in that C type's object layout. mypyc would make
+:class:`FastRandom` a native class with a layout of its own, without that state,
+and ``random.Random.__init__`` seeding it writes past the object: the
+interpreter crashes (SIGSEGV) at the first ``FastRandom(seed)`` (checked with
+mypy 2.4 / mypyc, CPython 3.11).
 """
 
 from __future__ import annotations

@@ -24,7 +24,12 @@ Other goals (``--task explore``) run the search, and import scipy, when asked.
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
+import os
+import threading
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,7 +38,14 @@ import numpy as np
 from controller.core import city_cache
 from controller.core.errors import InputError
 
-__all__ = ["PlanError", "RoutePlanner"]
+__all__ = ["EXPLORE_MAX_M", "EXPLORE_MIN_M", "AheadPlanner", "PlanError", "RoutePlanner"]
+
+log = logging.getLogger("ahg.sim.planner")
+
+EXPLORE_MIN_M = 20.0
+EXPLORE_MAX_M = 60.0
+"""An explore goal is a random walkable point this far from where the walker is (m,
+straight line): a few blocks of the shipped city, a minute or so of walking."""
 
 
 class PlanError(InputError):
@@ -88,9 +100,13 @@ class RoutePlanner:
             tuple(occ.origin_xy),
             occ.resolution_m,
         )
-        # The raw obstacle footprint for collision checks.
+        # The raw obstacle footprint for collision checks. Both grids also as lists of rows:
+        # a list index costs a fraction of a numpy scalar index, and the line-of-sight and
+        # collision checks index cell by cell (the tick's replanning, route shortening).
         self._blocked = blocked
         self._blocked_list = blocked.tolist()
+        self._free_list: list[list[bool]] = self._grid.free.tolist()
+        self._any_free = bool(self._grid.free.any())
         self._nearest: tuple[np.ndarray, np.ndarray] | None = None
         self._graph: Any = None
         self._cache: dict[int, np.ndarray] = {}
@@ -187,16 +203,15 @@ class RoutePlanner:
     def is_free(self, x_m: float, y_m: float) -> bool:
         ix, iy = self.cell(x_m, y_m)
         ny, nx = self._grid.free.shape
-        return 0 <= ix < nx and 0 <= iy < ny and bool(self._grid.free[iy, ix])
+        return 0 <= ix < nx and 0 <= iy < ny and self._free_list[iy][ix]
 
     def _nearest_free(self, x_m: float, y_m: float, what: str) -> tuple[int, int]:
         """The free cell nearest to a point (a start on a kerb snaps to the street)."""
-        free = self._grid.free
-        ny, nx = free.shape
+        ny, nx = self._grid.free.shape
         ix, iy = self.cell(x_m, y_m)
-        if not (0 <= ix < nx and 0 <= iy < ny) or not free.any():
+        if not (0 <= ix < nx and 0 <= iy < ny) or not self._any_free:
             raise PlanError(f"{what} ({x_m:.2f}, {y_m:.2f}) m is outside the city's walkable area")
-        if free[iy, ix]:
+        if self._free_list[iy][ix]:
             return ix, iy  # a free cell is its own nearest (distance 0)
         nearest_iy, nearest_ix = self._nearest_cells()
         return int(nearest_ix[iy, ix]), int(nearest_iy[iy, ix])
@@ -249,13 +264,14 @@ class RoutePlanner:
         return self.is_free(*a_xy) and self.is_free(*b_xy) and self._line_free(a, b)
 
     def _line_free(self, a: tuple[int, int], b: tuple[int, int]) -> bool:
-        steps = max(abs(b[0] - a[0]), abs(b[1] - a[1])) * 2
-        free = self._grid.free
+        ax, ay = a
+        dx = b[0] - ax
+        dy = b[1] - ay
+        steps = max(abs(dx), abs(dy)) * 2
+        free = self._free_list
         for i in range(1, steps):
             f = i / steps
-            jx = round(a[0] + (b[0] - a[0]) * f)
-            jy = round(a[1] + (b[1] - a[1]) * f)
-            if not free[jy, jx]:
+            if not free[round(ay + dy * f)][round(ax + dx * f)]:
                 return False
         return True
 
@@ -273,6 +289,11 @@ class RoutePlanner:
             i += 1
         return out
 
+    def explore_goal(self, rng: object, from_xy: tuple[float, float]) -> tuple[float, float]:
+        """The next goal of an explore walk from ``from_xy``: a random walkable point
+        :data:`EXPLORE_MIN_M` to :data:`EXPLORE_MAX_M` away (``rng`` draws it)."""
+        return self.random_free_point(rng, from_xy, EXPLORE_MIN_M, EXPLORE_MAX_M)
+
     def random_free_point(
         self, rng: object, near_xy: tuple[float, float], min_m: float, max_m: float
     ) -> tuple[float, float]:
@@ -288,3 +309,139 @@ class RoutePlanner:
         ys, xs = np.nonzero(free)
         k = rng.randrange(xs.size)  # type: ignore[attr-defined]
         return self.center(int(xs[k]), int(ys[k]))
+
+
+AHEAD_GOALS = 6
+"""Goals :class:`AheadPlanner` keeps searched near a point: enough that one lies
+:data:`EXPLORE_MIN_M`-:data:`EXPLORE_MAX_M` from any start within a few metres of it."""
+
+AHEAD_GOALS_MAX = 24
+"""At most this many searched goals are kept waiting (each a ~0.5 MB predecessor array
+on the shipped city's grid); the oldest unused one is dropped for a new one."""
+
+
+class AheadPlanner(RoutePlanner):
+    """A :class:`RoutePlanner` for a live loop (``ahg demo``'s simulated lab,
+    docs/architecture.md, "Loop timing"): explore goals are picked among goals whose
+    Dijkstra searches are already done, so a tick only walks a finished search.
+
+    :meth:`start` starts one worker process (niced, normal scheduling) and searches
+    :data:`AHEAD_GOALS` goals near the walk's start. Each goal :meth:`explore_goal`
+    hands out is replaced by two new searches: one near the point it was picked for
+    (the next session starts there again) and one near the goal itself (the walker's
+    next leg starts there). A pick with no searched goal in range falls back to
+    :meth:`RoutePlanner.explore_goal`, searched inline by :meth:`plan`. In-process
+    threads would not help: scipy's search holds the GIL while it runs (about 20-40 ms
+    on the shipped city on a slow machine), which would hold the loop's thread too.
+    Goals are chosen by this planner's own generator, not the session's: the live
+    session is not reproducible from its seed anyway (real time).
+    """
+
+    def __init__(
+        self,
+        city: object,
+        resolution_m: float = 0.5,
+        clearance_m: float = 0.8,
+        seed: int = 0,
+    ) -> None:
+        super().__init__(city, resolution_m, clearance_m)
+        import random
+
+        self._rng = random.Random(seed)
+        self._ready: list[tuple[tuple[float, float], int]] = []  # (goal, cell index), oldest first
+        self._lock = threading.Lock()  # _ready and _cache: the executor's thread adds to them
+        self._pool: ProcessPoolExecutor | None = None
+        self.inline_searches = 0
+        """Picks that found no searched goal in range (each searched inside a tick)."""
+
+    def start(self, near_xy: tuple[float, float]) -> AheadPlanner:
+        """Start the worker (from the thread that builds the lab, before the loop runs:
+        a process started from the loop's thread would inherit its real-time policy) and
+        search :data:`AHEAD_GOALS` goals near ``near_xy``."""
+        import multiprocessing
+
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                max_workers=1,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_search_worker_start,
+                initargs=(self._grid.free,),
+            )
+        for _ in range(AHEAD_GOALS):
+            self._search_near(near_xy)
+        return self
+
+    def close(self) -> None:
+        """Stop the worker (searches not started are dropped)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+
+    def ready_goals(self) -> int:
+        """Goals searched and not yet handed out."""
+        return len(self._ready)
+
+    def explore_goal(self, rng: object, from_xy: tuple[float, float]) -> tuple[float, float]:
+        """The oldest searched goal :data:`EXPLORE_MIN_M`-:data:`EXPLORE_MAX_M` from
+        ``from_xy``; with none, :meth:`RoutePlanner.explore_goal` (``rng`` draws it)."""
+        fx, fy = from_xy
+        picked: tuple[float, float] | None = None
+        with self._lock:
+            for k, (goal, _) in enumerate(self._ready):
+                if EXPLORE_MIN_M <= math.hypot(goal[0] - fx, goal[1] - fy) <= EXPLORE_MAX_M:
+                    del self._ready[k]
+                    picked = goal
+                    break
+        if picked is None:
+            self.inline_searches += 1
+            return super().explore_goal(rng, from_xy)
+        self._search_near(from_xy)
+        self._search_near(picked)
+        return picked
+
+    def _search_near(self, near_xy: tuple[float, float]) -> None:
+        pool = self._pool
+        if pool is None:
+            return
+        goal = self.random_free_point(self._rng, near_xy, EXPLORE_MIN_M, EXPLORE_MAX_M)
+        gx, gy = self._nearest_free(goal[0], goal[1], "goal")
+        index = gy * self._grid.free.shape[1] + gx
+        future = pool.submit(_search_in_worker, index)
+        future.add_done_callback(lambda done: self._searched(goal, index, done))
+
+    def _searched(self, goal: tuple[float, float], index: int, done: Future[np.ndarray]) -> None:
+        """The worker's search is back (on the executor's thread): keep it for a pick."""
+        if done.cancelled():
+            return
+        error = done.exception()
+        if error is not None:
+            log.warning("route search ahead failed: %s", error)
+            return
+        with self._lock:
+            self._cache[index] = done.result()
+            self._ready.append((goal, index))
+            if len(self._ready) > AHEAD_GOALS_MAX:
+                _, dropped = self._ready.pop(0)
+                if all(index != dropped for _, index in self._ready):
+                    self._cache.pop(dropped, None)
+
+
+_WORKER_GRAPH: list[Any] = []
+"""The search worker's graph, built once by :func:`_search_worker_start`."""
+
+
+def _search_worker_start(free: np.ndarray) -> None:
+    """The worker's start: lowest priority, normal scheduling, and the graph built once."""
+    if hasattr(os, "sched_setscheduler"):
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    os.nice(19)
+    _WORKER_GRAPH[:] = [RoutePlanner._build_graph(free)]
+
+
+def _search_in_worker(goal_index: int) -> np.ndarray:
+    """Dijkstra's predecessors toward ``goal_index`` (as :meth:`RoutePlanner._predecessors`)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    searched = dijkstra(_WORKER_GRAPH[0], indices=goal_index, return_predecessors=True)
+    return np.asarray(searched[1])

@@ -268,7 +268,7 @@ class SimWorld:
 
     def _explore_route(self, from_xy: tuple[float, float]) -> list[tuple[float, float]]:
         assert self.planner is not None
-        goal = self.planner.random_free_point(self.rng, from_xy, 20.0, 60.0)
+        goal = self.planner.explore_goal(self.rng, from_xy)
         self._goal_xy = goal
         return self.planner.plan(from_xy, goal)
 

@@ -1,4 +1,4 @@
-"""The compiled core and the pure one (docs/architecture.md, "Compiled core").
+"""The compiled core and simulator and the pure ones (docs/architecture.md, "Compiled core").
 
 The two must give the same outputs, bit for bit: the same session is run in
 this process and in a child with ``AHG_PURE=1``, and every tick's outputs are
@@ -12,16 +12,18 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
 import controller.core
+import controller.sim
 from controller.core import pure_reason
 
 SESSION = textwrap.dedent(
     """
     import hashlib, json
-    from controller.core import build_info
+    import controller.core, controller.sim
     from controller.core.params import Params
     from controller.core.presets import apply_guidance
     from controller.sim.session import SessionConfig, SimSession
@@ -36,7 +38,8 @@ SESSION = textwrap.dedent(
             for out in session.all_outputs:
                 h.update(repr(out).encode())
         digests[guidance] = h.hexdigest()
-    print(json.dumps({"build": build_info(), "digests": digests}))
+    build = {"core": controller.core.build_info(), "sim": controller.sim.build_info()}
+    print(json.dumps({"build": build, "digests": digests}))
     """
 )
 
@@ -59,7 +62,8 @@ def pure() -> dict[str, object]:
 
 @pytest.mark.slow
 def test_ahg_pure_forces_the_pure_modules(pure: dict[str, object]) -> None:
-    assert pure["build"] == {"compiled": False, "pure_reason": "AHG_PURE is set"}
+    forced = {"compiled": False, "pure_reason": "AHG_PURE is set"}
+    assert pure["build"] == {"core": forced, "sim": forced}
 
 
 @pytest.mark.slow
@@ -70,14 +74,21 @@ def test_compiled_and_pure_give_identical_outputs(pure: dict[str, object]) -> No
 
 def test_ci_runs_the_compiled_core() -> None:
     """.ci/run builds with a C compiler and sets ``AHG_EXPECT_COMPILED=1``: a pure core
-    there is a broken build, not a fallback."""
-    info = controller.core.build_info()
-    if os.environ.get("AHG_PURE", "") not in ("", "0"):
-        assert info == {"compiled": False, "pure_reason": "AHG_PURE is set"}
-    elif os.environ.get("AHG_EXPECT_COMPILED"):
-        assert info == {"compiled": True, "pure_reason": ""}
-    else:
-        assert info["compiled"] != bool(info["pure_reason"])
+    or simulator there is a broken build, not a fallback."""
+    for info in (controller.core.build_info(), controller.sim.build_info()):
+        if os.environ.get("AHG_PURE", "") not in ("", "0"):
+            assert info == {"compiled": False, "pure_reason": "AHG_PURE is set"}
+        elif os.environ.get("AHG_EXPECT_COMPILED"):
+            assert info == {"compiled": True, "pure_reason": ""}
+        else:
+            assert info["compiled"] != bool(info["pure_reason"])
+
+
+def test_the_simulator_runs_compiled_only_with_the_core() -> None:
+    """Both are one mypyc group (setup.py): a compiled simulator calls the compiled core
+    directly, so it must not run beside a pure core."""
+    if controller.sim.build_info()["compiled"]:
+        assert controller.core.build_info()["compiled"]
 
 
 def test_an_edited_or_missing_source_runs_pure(tmp_path: Path) -> None:
@@ -97,12 +108,14 @@ def test_an_edited_or_missing_source_runs_pure(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_every_core_module_imports_alone() -> None:
+@pytest.mark.parametrize("package", [controller.core, controller.sim], ids=["core", "sim"])
+def test_every_module_imports_alone(package: ModuleType) -> None:
     """Each module on its own in a fresh interpreter: a compiled class that names a type from a
-    module not yet imported crashes at import (the reason stages.py imports WheelMapping)."""
-    core = Path(controller.core.__file__).parent
-    for source in sorted(core.glob("*.py")):
-        module = "controller.core" + ("" if source.stem == "__init__" else "." + source.stem)
-        command = [sys.executable, "-c", f"import {module}"]
+    module not yet imported crashes at import (the reason stages.py imports WheelMapping), and
+    so does a compiled ``runtime_checkable`` protocol (why controller/sim/body.py is pure)."""
+    directory = Path(package.__file__ or "").parent
+    for source in sorted(directory.glob("*.py")):
+        name = package.__name__ + ("" if source.stem == "__init__" else "." + source.stem)
+        command = [sys.executable, "-c", f"import {name}"]
         done = subprocess.run(command, check=False, capture_output=True)
-        assert done.returncode == 0, (module, done.returncode, done.stderr[-500:])
+        assert done.returncode == 0, (name, done.returncode, done.stderr[-500:])
