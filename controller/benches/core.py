@@ -11,7 +11,8 @@ Figures:
   (default one hour) explore session on one core, timed as a whole;
   ``sim_speed_x_cpu`` the same per CPU second of this thread;
 - ``compiled``: whether the mypyc-compiled core ran (``pure_reason`` says why
-  not; ``AHG_PURE=1`` forces the pure one; docs/architecture.md);
+  not; ``AHG_PURE=1`` forces the pure one; docs/architecture.md); ``sim``: the
+  same two for the simulator (``controller.sim.build_info()``);
 - ``distract_goal_us_p50`` / ``_p99``: the dog's distract-goal selection
   (paper fig. 4: snap search plus trimesh ray queries) against the shipped
   city, for users at random walkable places, headings and room positions.
@@ -62,6 +63,7 @@ def default_args() -> argparse.Namespace:
 
 def run(args: argparse.Namespace) -> int:
     from controller.core import build_info
+    from controller.sim import build_info as sim_build_info
 
     base = config_from_args(args)
     timed = SimSession(_with_duration(base, args.timed_s))
@@ -107,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
                 "condition": base.params.condition,
                 "guidance": args.guidance,
                 **build_info(),
+                "sim": sim_build_info(),
             }
         )
     )
