@@ -325,8 +325,9 @@ class AheadPlanner(RoutePlanner):
     docs/architecture.md, "Loop timing"): explore goals are picked among goals whose
     Dijkstra searches are already done, so a tick only walks a finished search.
 
-    :meth:`start` starts one worker process (niced, normal scheduling) and searches
-    :data:`AHEAD_GOALS` goals near the walk's start. Each goal :meth:`explore_goal`
+    :meth:`start` searches one goal near the walk's start in this process, then starts
+    one worker process (niced, normal scheduling) that searches :data:`AHEAD_GOALS`
+    minus one more. Each goal :meth:`explore_goal`
     hands out is replaced by two new searches: one near the point it was picked for
     (the next session starts there again) and one near the goal itself (the walker's
     next leg starts there). A pick with no searched goal in range falls back to
@@ -367,7 +368,13 @@ class AheadPlanner(RoutePlanner):
                 initializer=_search_worker_start,
                 initargs=(self._grid.free,),
             )
-        for _ in range(AHEAD_GOALS):
+        # One goal searched here, before the loop runs: ``ahg demo`` starts its first
+        # session at once, before the new worker has started and searched anything.
+        goal, index = self._goal_near(near_xy)
+        self._predecessors(index)
+        with self._lock:
+            self._ready.append((goal, index))
+        for _ in range(AHEAD_GOALS - 1):
             self._search_near(near_xy)
         return self
 
@@ -403,11 +410,15 @@ class AheadPlanner(RoutePlanner):
         pool = self._pool
         if pool is None:
             return
-        goal = self.random_free_point(self._rng, near_xy, EXPLORE_MIN_M, EXPLORE_MAX_M)
-        gx, gy = self._nearest_free(goal[0], goal[1], "goal")
-        index = gy * self._grid.free.shape[1] + gx
+        goal, index = self._goal_near(near_xy)
         future = pool.submit(_search_in_worker, index)
         future.add_done_callback(lambda done: self._searched(goal, index, done))
+
+    def _goal_near(self, near_xy: tuple[float, float]) -> tuple[tuple[float, float], int]:
+        """A goal for a search ahead (this planner's generator) and its grid cell index."""
+        goal = self.random_free_point(self._rng, near_xy, EXPLORE_MIN_M, EXPLORE_MAX_M)
+        gx, gy = self._nearest_free(goal[0], goal[1], "goal")
+        return goal, gy * self._grid.free.shape[1] + gx
 
     def _searched(self, goal: tuple[float, float], index: int, done: Future[np.ndarray]) -> None:
         """The worker's search is back (on the executor's thread): keep it for a pick."""

@@ -51,6 +51,18 @@ def test_a_goal_searched_ahead_gives_the_inline_route(city: City, ahead: AheadPl
     wait_for(lambda: ahead.ready_goals() == AHEAD_GOALS + 1)
 
 
+def test_a_started_planner_has_a_goal_before_its_worker_answers(
+    city: City, ahead: AheadPlanner
+) -> None:
+    """``ahg demo`` starts a session at once: one goal is searched in :meth:`start` itself."""
+    task = city.task
+    assert task is not None
+    ahead.start(task.start_xy)
+    assert ahead.ready_goals() >= 1
+    ahead.explore_goal(random.Random(2), task.start_xy)
+    assert ahead.inline_searches == 0
+
+
 def test_with_no_goal_in_range_the_pick_is_the_plain_planners(
     city: City, ahead: AheadPlanner
 ) -> None:
