@@ -1,5 +1,6 @@
 """The live controller with several users (a simulated lab, a virtual clock, no sleeping)."""
 
+import json
 import math
 
 import pytest
@@ -216,11 +217,17 @@ def test_vr_topics_per_user_and_one_user_unchanged(assets, users):
     else:
         assert vr == [
             "ahg/r/u1/vr/dog",
+            "ahg/r/u1/vr/others",
             "ahg/r/u1/vr/redirection",
             "ahg/r/u2/vr/dog",
+            "ahg/r/u2/vr/others",
             "ahg/r/u2/vr/redirection",
             "ahg/r/vr/dog",
             "ahg/r/vr/redirection",
         ]
         assert got["ahg/r/u1/vr/redirection"] == got["ahg/r/vr/redirection"]
         assert got["ahg/r/u2/vr/redirection"] != got["ahg/r/vr/redirection"]
+        # Each user is shown the other (vr/others, per user only): u1 sees u2, u2 sees u1.
+        for me, them in (("u1", "u2"), ("u2", "u1")):
+            bodies = json.loads(got[f"ahg/r/{me}/vr/others"])["bodies"]
+            assert {(b["user"], b["kind"]) for b in bodies} >= {(them, "avatar")}
