@@ -442,12 +442,30 @@ _WORKER_GRAPH: list[Any] = []
 
 
 def _search_worker_start(free: np.ndarray) -> None:
-    """The worker's start: lowest priority, normal scheduling, and the graph built once."""
+    """The worker's start: lowest priority, normal scheduling, Ctrl-C left to the parent
+    (which stops the worker: :meth:`AheadPlanner.close`, or its pipe closing), and the
+    graph built once."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A SIGKILLed parent never closes this worker's queue (the worker holds both ends of
+    # its pipes), so the worker watches for being orphaned and exits.
+    parent = os.getppid()
+    threading.Thread(target=_exit_when_orphaned, args=(parent,), daemon=True).start()
     if hasattr(os, "sched_setscheduler"):
         with contextlib.suppress(OSError):
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     os.nice(19)
     _WORKER_GRAPH[:] = [RoutePlanner._build_graph(free)]
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    """Exit this process once ``parent`` is no longer its parent (checked every 0.5 s)."""
+    import time
+
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(0)
 
 
 def _search_in_worker(goal_index: int) -> np.ndarray:
