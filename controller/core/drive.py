@@ -34,7 +34,9 @@ from controller.core.params import Params
 __all__ = [
     "DriveCommand",
     "DriveState",
+    "Mover",
     "drive_step",
+    "evade",
     "goal_velocity",
     "keep_clear",
     "keep_inside",
@@ -360,3 +362,173 @@ def keep_clear(
                 half = 0.5 * (command.right_mps - command.left_mps)
                 return DriveCommand(-half, half, 0.0, True)
     return command
+
+
+class Mover(NamedTuple):
+    """A body the robot must not touch, as :func:`evade` predicts it (frame P): its
+    tracked position (m), velocity (m/s) and the centre distance (m) below which the
+    robot's body would be in contact with it or inside the gap kept."""
+
+    x_m: float
+    y_m: float
+    vx_mps: float
+    vy_mps: float
+    distance_m: float
+
+
+EVADE_STEP_S = 0.1
+"""Sampling of :func:`evade`'s prediction (s): at a closing speed of 2 m/s a sample
+every 0.2 m, well inside the 0.15-0.2 m gaps kept."""
+
+
+def _travel_m(v0_mps: float, v_mps: float, accel_mps2: float, t_s: float) -> float:
+    """Distance along the heading after ``t_s`` for a speed going from ``v0`` to ``v``
+    at most ``accel_mps2`` (signed, m)."""
+    dv = v_mps - v0_mps
+    if accel_mps2 <= 0.0:
+        return v_mps * t_s
+    ramp = abs(dv) / accel_mps2
+    a = math.copysign(accel_mps2, dv)
+    if ramp >= t_s:
+        return v0_mps * t_s + 0.5 * a * t_s * t_s
+    return v0_mps * ramp + 0.5 * a * ramp * ramp + v_mps * (t_s - ramp)
+
+
+def _smallest_gap(
+    pose: Pose2,
+    heading_rad: float,
+    delay_s: float,
+    v0_mps: float,
+    v_mps: float,
+    accel_mps2: float,
+    movers: tuple[Mover, ...],
+    horizon_s: float,
+) -> float:
+    """The smallest predicted ``distance - distance_m`` (m) over twice the horizon
+    (from the first sample on) with the robot standing for ``delay_s`` (turning in
+    place), then driving straight along ``heading_rad`` at ``v_mps`` (from
+    ``v0_mps``), and every mover going straight on. Sampled over the horizon, then
+    the closest approach over one more horizon in closed form, both going on as they
+    are at its end: an escape that only runs ahead of a faster walker (gaining time,
+    not room) is not clear."""
+    c = math.cos(heading_rad)
+    s = math.sin(heading_rad)
+    n = max(1, math.ceil(horizon_s / EVADE_STEP_S - 1e-9))
+    gap = math.inf
+    for k in range(1, n + 1):
+        t = horizon_s * k / n
+        along = _travel_m(v0_mps, v_mps, accel_mps2, t - delay_s) if t > delay_s else 0.0
+        rx = pose.x_m + along * c
+        ry = pose.y_m + along * s
+        for m in movers:
+            d = math.hypot(m.x_m + m.vx_mps * t - rx, m.y_m + m.vy_mps * t - ry) - m.distance_m
+            gap = min(gap, d)
+    along = (
+        _travel_m(v0_mps, v_mps, accel_mps2, horizon_s - delay_s) if horizon_s > delay_s else 0.0
+    )
+    speed = v_mps if horizon_s > delay_s + abs(v_mps - v0_mps) / max(accel_mps2, 1e-9) else 0.0
+    rx = pose.x_m + along * c
+    ry = pose.y_m + along * s
+    for m in movers:
+        px = m.x_m + m.vx_mps * horizon_s - rx
+        py = m.y_m + m.vy_mps * horizon_s - ry
+        wx = m.vx_mps - speed * c
+        wy = m.vy_mps - speed * s
+        w2 = wx * wx + wy * wy
+        t = 0.0 if w2 < 1e-12 else min(horizon_s, max(0.0, -(px * wx + py * wy) / w2))
+        gap = min(gap, math.hypot(px + wx * t, py + wy * t) - m.distance_m)
+    return gap
+
+
+EVADE_HEADINGS = 8
+"""Escape directions :func:`evade` compares, evenly spaced (every 45°); each is driven
+forward or backward, whichever needs the smaller turn (at most 90°)."""
+EVADE_ALIGNED_DEG = 10.0
+"""An escape direction within this of the robot's axis is driven at once; farther, the
+robot turns in place toward it first."""
+
+
+def turn_time_s(angle_rad: float, wheel_separation_m: float, accel_mps2: float) -> float:
+    """How long a turn in place through ``angle_rad`` takes from rest to rest with the
+    wheels' speeds changing at most ``accel_mps2`` (bang-bang: ``sqrt(2 |a| d / accel)``;
+    the ELEGOO at 1 m/s²: 0.55 s for 45°, 0.77 s for 90°)."""
+    if accel_mps2 <= 0.0:
+        return 0.0
+    return math.sqrt(2.0 * abs(angle_rad) * wheel_separation_m / accel_mps2)
+
+
+def evade(
+    command: DriveCommand,
+    pose: Pose2,
+    speed_mps: float,
+    movers: tuple[Mover, ...],
+    horizon_s: float,
+    max_speed_mps: float,
+    accel_mps2: float,
+    wheel_separation_m: float,
+) -> DriveCommand:
+    """The last supervisor: keep the robot's body out of every user and robot it
+    could meet within ``horizon_s``.
+
+    ``speed_mps`` is the robot's forward speed now. Each mover is predicted
+    straight on at its tracked velocity, the robot along its heading under the
+    command's forward speed (reached at ``accel_mps2``). A command whose
+    prediction keeps every gap open is returned unchanged. Otherwise the first
+    of these that keeps every gap open is taken: stopping; driving straight
+    ahead or back at ``max_speed_mps``; turning in place toward one of
+    :data:`EVADE_HEADINGS` directions (:func:`turn_time_s`) and then driving
+    straight, the smaller turns first. When none does, the one whose smallest
+    predicted gap is largest. This tick's command is that stop, straight drive
+    or turn. A walker at 1.2 m/s outruns a 0.5 m/s robot, so what works is
+    mostly getting sideways to them. Every robot runs this against the others
+    at their tracked velocities, so two robots closing on each other both give
+    way. Movers farther than they could close in the horizon are skipped (the
+    common case costs a distance per mover).
+    """
+    if horizon_s <= 0.0 or not movers:
+        return command
+    reach = max_speed_mps * horizon_s
+    near = tuple(
+        m
+        for m in movers
+        if math.hypot(m.x_m - pose.x_m, m.y_m - pose.y_m)
+        < m.distance_m + reach + math.hypot(m.vx_mps, m.vy_mps) * horizon_s
+    )
+    if not near:
+        return command
+    yaw = pose.yaw_rad
+    v_cmd = 0.5 * (command.left_mps + command.right_mps)
+    if _smallest_gap(pose, yaw, 0.0, speed_mps, v_cmd, accel_mps2, near, horizon_s) >= 0.0:
+        return command
+    aligned = EVADE_ALIGNED_DEG * DEG
+    omega_max = 2.0 * max_speed_mps / wheel_separation_m
+    # (turn, heading, forward speed) of every candidate, the smaller turns first.
+    candidates = [(0.0, yaw, 0.0), (0.0, yaw, max_speed_mps), (0.0, yaw, -max_speed_mps)]
+    for j in range(1, EVADE_HEADINGS):
+        if 2 * j == EVADE_HEADINGS:
+            continue  # straight back, above
+        heading = wrap_angle(yaw + 2.0 * math.pi * j / EVADE_HEADINGS)
+        turn = wrap_angle(heading - yaw)
+        v = max_speed_mps
+        if abs(turn) > 0.5 * math.pi + 1e-9:  # nearer backward
+            turn = wrap_angle(turn - math.pi)
+            v = -max_speed_mps
+        candidates.append((turn, heading, v))
+    candidates.sort(key=lambda c: abs(c[0]))
+    best = command
+    best_gap = -math.inf
+    for turn, heading, v in candidates:
+        turning = abs(turn) > aligned
+        delay = turn_time_s(turn, wheel_separation_m, accel_mps2) if turning else 0.0
+        v0 = 0.0 if turning else speed_mps
+        gap = _smallest_gap(pose, heading, delay, v0, v, accel_mps2, near, horizon_s)
+        if gap > best_gap:
+            best_gap = gap
+            if turning:
+                half = 0.5 * math.copysign(omega_max, turn) * wheel_separation_m
+                best = DriveCommand(-half, half, 0.0, True)
+            else:
+                best = DriveCommand(v, v, 0.0, False)
+            if gap >= 0.0:
+                break
+    return best

@@ -721,6 +721,22 @@ class Params:
         "needs about 1.1 s to turn and move aside 0.4 m (controller/core/clearance.py); "
         "0 keeps only the user's body clear.",
     )
+    robot_evade_horizon_s: float = param(
+        1.5,
+        label="Robot evasion look-ahead (s)",
+        unit="s",
+        group="robot",
+        lo=0.0,
+        hi=3.0,
+        step=0.1,
+        doc="The drive's last supervisor predicts every user and other robot at their "
+        "tracked velocity this far ahead; a command that would bring the robot's body "
+        "into one (touching a user, within robot_clearance_m of a robot) is "
+        "replaced by a stop, a straight drive or a turn toward an escape direction, "
+        "whichever keeps the gaps open (controller/core/drive.py, evade). 1.5 s, as "
+        "robot_walker_horizon_s: the ELEGOO needs about 1.1 s to turn and move 0.4 m "
+        "aside; 0 turns it off.",
+    )
     drift_compensation: bool = param(
         True,
         label="Drift compensation",

@@ -50,7 +50,15 @@ from controller.core.clearance import (
     corridor_velocity,
 )
 from controller.core.companion import DISTRACT, FOLLOW_MOVE_MPS
-from controller.core.drive import STOP, DriveCommand, DriveState, keep_clear, keep_inside
+from controller.core.drive import (
+    STOP,
+    DriveCommand,
+    DriveState,
+    Mover,
+    evade,
+    keep_clear,
+    keep_inside,
+)
 from controller.core.events import EV_BIP, EV_ERROR, EV_RESET_END, EV_RESET_START, Event
 from controller.core.frames import Pose2, Transform2, wrap_angle
 from controller.core.leash import SLACK, LeashForce, leash_force
@@ -137,7 +145,9 @@ class State(NamedTuple):
     ``dog`` the object of interest in V (the dog, or a prop); ``user_id`` names
     the agent (``u1`` for a single user: today's MQTT topics); ``trigger`` the
     guidance trigger's memory and the user's filtered walking velocity
-    (:mod:`controller.core.trigger`).
+    (:mod:`controller.core.trigger`); ``robot_P`` the last fresh tracked robot
+    pose and ``robot_vxy`` the robot's velocity filtered from it (m/s, frame P:
+    what the drive's evasion predicts another robot with, dragged or driven).
     """
 
     world: World
@@ -150,6 +160,16 @@ class State(NamedTuple):
     drive: DriveState = DriveState()
     user_id: str = "u1"
     trigger: TriggerState = TriggerState()
+    robot_P: Pose2 | None = None
+    robot_vxy: tuple[float, float] = (0.0, 0.0)
+
+
+ROBOT_VELOCITY_TAU_S = 0.1
+"""Time constant of the low-pass on the tracked robot's velocity: 2 mm tracker noise
+per 90 Hz tick is 0.18 m/s differentiated, about 0.04 m/s after it."""
+ROBOT_JUMP_M = 0.25
+"""A tracked robot that moved farther than this in one tick jumped (tracking lost and
+found): its velocity estimate restarts at zero."""
 
 
 class Others(NamedTuple):
@@ -158,13 +178,18 @@ class Others(NamedTuple):
     ``users_xy``: the other users' tracked positions; ``users_vxy`` the
     velocities their corridors are swept at (m/s, the same order,
     :func:`controller.core.clearance.corridor_velocity`; empty: unknown, taken
-    as standing); ``robots_xy`` the other robots' tracked positions. Empty for a
-    single user.
+    as standing); ``robots_xy`` the other robots' tracked positions;
+    ``users_walk_vxy`` and ``robots_vxy`` the users' filtered walking velocities
+    and the robots' tracked velocities (m/s, the orders of ``users_xy`` and
+    ``robots_xy``; empty: unknown, taken as standing), which the drive's evasion
+    predicts them with. Empty for a single user.
     """
 
     users_xy: tuple[tuple[float, float], ...] = NO_XY
     robots_xy: tuple[tuple[float, float], ...] = NO_XY
     users_vxy: tuple[tuple[float, float], ...] = NO_XY
+    users_walk_vxy: tuple[tuple[float, float], ...] = NO_XY
+    robots_vxy: tuple[tuple[float, float], ...] = NO_XY
 
 
 NO_OTHERS = Others()
@@ -293,6 +318,8 @@ def step(
             DriveState(True, 0.0, 0.0, state.drive.bias),
             uid,
             frozen(state.trigger),
+            state.robot_P,
+            state.robot_vxy,
         )
         return new_state, Outputs(
             t_s,
@@ -559,6 +586,28 @@ def step(
         drive_state, command = robot_model.drive(
             drive_state, robot, None if inputs.estop else drive_goal, params, separation, dt_s
         )
+        robot_P, robot_vxy = _robot_motion(state, robot, dt_s)
+        if robot is not None and not inputs.estop:
+            # Out of the way of every body it could meet in the next moment
+            # (controller/core/drive.py, evade); the room supervisor still has the last word.
+            evaded = evade(
+                command,
+                robot,
+                0.5 * (state.drive.sent_left_mps + state.drive.sent_right_mps),
+                _movers(user, trigger, others, robot_model.radius_m, clearance),
+                params.robot_evade_horizon_s,
+                params.robot_max_speed_mps,
+                params.robot_max_accel_mps2,
+                separation,
+            )
+            if evaded is not command:
+                command = evaded
+                drive_state = drive_state._replace(
+                    left_mps=evaded.left_mps,
+                    right_mps=evaded.right_mps,
+                    sent_left_mps=evaded.left_mps,
+                    sent_right_mps=evaded.right_mps,
+                )
         if robot is not None:
             command = keep_inside(
                 command,
@@ -592,7 +641,21 @@ def step(
     else:
         dog = None
         drive_state = DriveState(True, 0.0, 0.0, drive_state.bias)
-    new_state = State(state.world, t_s, T, user, memory, reset, dog, drive_state, uid, trigger)
+        robot_P, robot_vxy = _robot_motion(state, inputs.robot if inputs.robot_ok else None, dt_s)
+    new_state = State(
+        state.world,
+        t_s,
+        T,
+        user,
+        memory,
+        reset,
+        dog,
+        drive_state,
+        uid,
+        trigger,
+        robot_P,
+        robot_vxy,
+    )
     return new_state, Outputs(
         t_s,
         T,
@@ -637,6 +700,8 @@ def step_agents(
         _corridor_velocity(s.trigger, i.hmd, s.reset, params.movement_threshold_mps)
         for s, i in zip(states, inputs, strict=True)
     ]
+    walking = [(s.trigger.vx_mps, s.trigger.vy_mps) for s in states]
+    robot_vxy = [s.robot_vxy for s in states]
     new_states = []
     outputs = []
     for k, (state, inp) in enumerate(zip(states, inputs, strict=True)):
@@ -644,11 +709,59 @@ def step_agents(
             tuple(u for j, u in enumerate(users) if j != k and u is not None),
             tuple(r for j, r in enumerate(robots) if j != k and r is not None),
             tuple(v for j, v in enumerate(velocities) if j != k and users[j] is not None),
+            tuple(v for j, v in enumerate(walking) if j != k and users[j] is not None),
+            tuple(v for j, v in enumerate(robot_vxy) if j != k and robots[j] is not None),
         )
         new, out = step(state, inp, params, dt_s, others)
         new_states.append(new)
         outputs.append(out)
     return tuple(new_states), tuple(outputs)
+
+
+def _robot_motion(
+    state: State, robot: Pose2 | None, dt_s: float
+) -> tuple[Pose2 | None, tuple[float, float]]:
+    """The tracked robot pose to remember and its velocity (m/s, frame P), low-passed
+    with :data:`ROBOT_VELOCITY_TAU_S`; zero without a previous pose, after a jump or
+    a tick of no time, and ``(None, 0)`` without a fresh pose."""
+    if robot is None or not _finite_pose(robot):
+        return None, (0.0, 0.0)
+    previous = state.robot_P
+    if previous is None or not dt_s > 0.0:
+        return robot, (0.0, 0.0)
+    dx = robot.x_m - previous.x_m
+    dy = robot.y_m - previous.y_m
+    if math.hypot(dx, dy) > ROBOT_JUMP_M:
+        return robot, (0.0, 0.0)
+    alpha = 1.0 - math.exp(-dt_s / ROBOT_VELOCITY_TAU_S)
+    vx, vy = state.robot_vxy
+    return robot, (vx + alpha * (dx / dt_s - vx), vy + alpha * (dy / dt_s - vy))
+
+
+def _movers(
+    user: Pose2,
+    trigger: TriggerState,
+    others: Others,
+    robot_radius_m: float,
+    robot_distance_m: float,
+) -> tuple[Mover, ...]:
+    """Every body the robot's evasion keeps clear of (frame P): its own user and the
+    others at their walking velocities, a user's body plus the robot's apart
+    (touching), and the other robots at their tracked velocities, ``robot_distance_m``
+    apart (centre to centre)."""
+    touch = robot_radius_m + USER_RADIUS_M
+    movers = [Mover(user.x_m, user.y_m, trigger.vx_mps, trigger.vy_mps, touch)]
+    walking = others.users_walk_vxy
+    if len(walking) != len(others.users_xy):
+        walking = ((0.0, 0.0),) * len(others.users_xy)
+    for (x, y), (vx, vy) in zip(others.users_xy, walking, strict=True):
+        movers.append(Mover(x, y, vx, vy, touch))
+    moving = others.robots_vxy
+    if len(moving) != len(others.robots_xy):
+        moving = ((0.0, 0.0),) * len(others.robots_xy)
+    for (x, y), (vx, vy) in zip(others.robots_xy, moving, strict=True):
+        movers.append(Mover(x, y, vx, vy, robot_distance_m))
+    return tuple(movers)
 
 
 def _robot_velocity(robot: Pose2 | None, drive: DriveState) -> tuple[float, float]:

@@ -34,16 +34,20 @@ What the walker does, each tick (frame P is the room, V the city):
 - **Dog.** It reacts to the dog it sees (in its field of view, one step
   late): a dog that runs off to distract draws its heading toward it by
   ``dog_attraction``.
-- **Other users.** With several users in one room it sees the others'
-  avatars in the shared VE (:func:`colocated_avatar`: each drawn where that
-  person physically is, through the viewer's own ``T_VP``) and walks round
-  them with Moussaïd, Helbing & Theraulaz's (2011) two heuristics: of the
-  directions in its field it takes the one that brings it nearest its
-  destination given the first predicted near-collision on the way, and it
-  walks no faster than keeps that near-collision ``user_avoid_tau_s`` away.
-  A near-collision is a predicted distance below ``user_avoid_distance_m``
-  (walkers adapt only when the minimal predicted distance is below about
-  1 m: Olivier et al. 2012). Alone in the room this does nothing.
+- **Bodies it sees.** It walks round what the VE shows it with Moussaïd,
+  Helbing & Theraulaz's (2011) two heuristics: of the directions in its
+  field it takes the one that brings it nearest its destination given the
+  first predicted near-collision on the way, and it walks no faster than
+  keeps that near-collision ``user_avoid_tau_s`` away. What it sees
+  (:class:`~controller.core.shared_view.ShownBody`, frame V): its own dog
+  where the renderer draws it, and with several users the others' avatars
+  and their robots drawn as their dogs, each where the body physically is,
+  through the viewer's own ``T_VP`` (:func:`controller.core.shared_view.shown_to`).
+  A near-collision with an avatar is a predicted distance below
+  ``user_avoid_distance_m`` (walkers adapt only when the minimal predicted
+  distance is below about 1 m: Olivier et al. 2012); with a dog, bodies
+  touching (``dog_body_radius_m``). Moussaïd et al. define the heuristic over
+  the first collision with any obstacle in the vision field, so a dog is one.
 
 Walking into a virtual wall is refused: a pull or a dog whose direction leads
 into a building ``LOOKAHEAD_M`` ahead is ignored for that tick. ``pulled``
@@ -67,17 +71,16 @@ from typing import TYPE_CHECKING, NamedTuple
 
 from controller.core.frames import Pose2, Transform2, wrap_angle
 from controller.core.resets import ResetState
+from controller.core.shared_view import AVATAR, ShownBody
 
 if TYPE_CHECKING:
     from controller.core.room import Room
 
 __all__ = [
     "DRAWN",
-    "AvatarPercept",
     "DogPercept",
     "Participant",
     "ParticipantModel",
-    "colocated_avatar",
     "draw_model",
     "model_fields",
 ]
@@ -198,11 +201,11 @@ class ParticipantModel:
     """Weight with which a distracting dog in view draws the intended heading
     toward it. ASSUMPTION, swept 0-0.75."""
 
-    # --- other users it sees (several users in one room) ------------------------------
+    # --- bodies it sees: other users' avatars, its own and the others' dogs ------------
     user_avoid_horizon_m: float = 10.0
     """``d_max`` of Moussaïd, Helbing & Theraulaz 2011 (PNAS 108:6884): how far
-    ahead (V) the walker looks for a near-collision with another user's avatar;
-    10 m in their two-walker runs. 0 turns user-user avoidance off."""
+    ahead (V) the walker looks for a near-collision with a body it is shown (an
+    avatar or a dog); 10 m in their two-walker runs. 0 turns the avoidance off."""
     user_avoid_field_half_deg: float = 75.0
     """``phi``: the candidate directions lie within this angle of the current
     heading (75° in Moussaïd et al.'s two-walker runs)."""
@@ -217,6 +220,14 @@ class ParticipantModel:
     touching (about 0.5 m); walkers in co-located VR keep more clearance than in
     the real world (Podkosova & Kaufmann 2018, magnitude not verified).
     ASSUMPTION within 0.5-1.5, the range swept."""
+    dog_body_radius_m: float = 0.3
+    """A dog's body as the walker avoids it, as a circle about its centre: a
+    near-collision with a dog is a predicted centre distance below this plus the
+    walker's own body radius (half :data:`BODIES_TOUCH_M`: bodies touching, as
+    Moussaïd et al. 2011 define it). The dog the XR page draws has a 0.6 m body
+    (participant/web/app.js; the console's is 0.55 m), so 0.3 m covers its trunk,
+    not its head and tail. How much room people leave a dog is unpublished here:
+    ASSUMPTION, swept 0.2-0.45."""
 
     @property
     def preferred_speed_mps(self) -> float:
@@ -271,33 +282,6 @@ class DogPercept(NamedTuple):
     y_m: float
     speed_mps: float
     mode: str
-
-
-class AvatarPercept(NamedTuple):
-    """Another user's avatar as the walker sees it: position (m) and velocity (m/s),
-    both in the viewer's frame V."""
-
-    x_m: float
-    y_m: float
-    vx_mps: float
-    vy_mps: float
-
-
-def colocated_avatar(
-    T_VP: Transform2, x_m: float, y_m: float, vx_mps: float, vy_mps: float
-) -> AvatarPercept:
-    """Where the shared VE draws another user for a viewer whose redirection is
-    ``T_VP``: at that user's physical place and velocity (frame P) mapped through the
-    viewer's own ``T_VP``, so the avatar is where the person really is relative to
-    the viewer (a co-located avatar; docs/participant-model.md, "Other users").
-
-    With redirection each user has their own ``T_VP``; an avatar drawn at the other
-    user's own virtual position would not be where their body is.
-    """
-    ax, ay = T_VP.apply(x_m, y_m)
-    c = math.cos(T_VP.yaw_rad)
-    s = math.sin(T_VP.yaw_rad)
-    return AvatarPercept(ax, ay, c * vx_mps - s * vy_mps, s * vx_mps + c * vy_mps)
 
 
 def near_collision_distance_m(
@@ -398,11 +382,12 @@ class Participant:
         reset: ResetState | None,
         pull_n: tuple[float, float] | None = None,
         dog: DogPercept | None = None,
-        avatars: Sequence[AvatarPercept] = (),
+        shown: Sequence[ShownBody] = (),
     ) -> Pose2:
         """Move for ``dt_s`` given the current redirection, reset, leash force on the
-        hand (N, frame P), the dog shown (V) and the other users' avatars (V); return
-        the new pose."""
+        hand (N, frame P), the dog shown (V; what draws and leads it) and the bodies
+        the VE shows it (V: its own dog, the other users' avatars and dogs), which it
+        walks round; return the new pose."""
         m = self.model
         rng = self.rng
         self.t_s += dt_s
@@ -457,9 +442,9 @@ class Participant:
             desired_P, target_speed = self._respond_to_pull(
                 felt, desired_P, target_speed, vx, vy, phi, seen_dog
             )
-        if avatars and m.user_avoid_horizon_m > 0.0:
-            desired_P, target_speed = self._avoid_users(
-                avatars, desired_P, target_speed, vx, vy, phi
+        if shown and m.user_avoid_horizon_m > 0.0:
+            desired_P, target_speed = self._avoid_bodies(
+                shown, desired_P, target_speed, vx, vy, phi
             )
 
         error = wrap_angle(desired_P - self.yaw_rad)
@@ -521,16 +506,16 @@ class Participant:
                 self.pulled = True
         return desired_P, target_speed
 
-    def _avoid_users(
+    def _avoid_bodies(
         self,
-        avatars: Sequence[AvatarPercept],
+        shown: Sequence[ShownBody],
         desired_P: float,
         target_speed: float,
         vx: float,
         vy: float,
         phi: float,
     ) -> tuple[float, float]:
-        """Moussaïd, Helbing & Theraulaz 2011's two heuristics against the avatars in
+        """Moussaïd, Helbing & Theraulaz 2011's two heuristics against the bodies in
         view (frame V). ``f(a)``: the distance walked in direction ``a`` at the
         intended speed before the first near-collision (capped at ``d_max``); the
         direction taken minimises the distance left to a point ``d_max`` along the
@@ -543,15 +528,24 @@ class Participant:
             return desired_P, target_speed
         heading_V = self.yaw_rad + phi
         fov = m.fov_half_deg * DEG
-        seen: list[AvatarPercept] = []
-        for avatar in avatars:
-            dx = avatar.x_m - vx
-            dy = avatar.y_m - vy
-            if math.hypot(dx, dy) > d_max + m.user_avoid_distance_m:
+        dog_touch = 0.5 * BODIES_TOUCH_M + m.dog_body_radius_m
+        seen: list[tuple[ShownBody, float]] = []
+        for body in shown:
+            dx = body.x_m - vx
+            dy = body.y_m - vy
+            d = math.hypot(dx, dy)
+            if body.kind == AVATAR:
+                limit = m.user_avoid_distance_m
+                # Already closer than that: only bodies touching (their original rule),
+                # so it can still walk past or away.
+                near = limit if d > limit else min(limit, BODIES_TOUCH_M)
+            else:
+                limit = near = dog_touch
+            if d > d_max + limit:
                 continue
             if abs(wrap_angle(math.atan2(dy, dx) - heading_V)) > fov:
                 continue  # outside the HMD's field of view: not seen
-            seen.append(avatar)
+            seen.append((body, near))
         if not seen:
             return desired_P, target_speed
         a0 = desired_P + phi
@@ -571,9 +565,9 @@ class Participant:
                 best_a, best_f, best_d2 = a, f, d2
         return best_a - phi, min(target_speed, best_f / m.user_avoid_tau_s)
 
+    @staticmethod
     def _free_distance(
-        self,
-        seen: Sequence[AvatarPercept],
+        seen: Sequence[tuple[ShownBody, float]],
         heading_V: float,
         speed_mps: float,
         vx: float,
@@ -581,17 +575,14 @@ class Participant:
         d_max: float,
     ) -> float:
         """``f(a)``: distance walked along ``heading_V`` at ``speed_mps`` before the first
-        near-collision with an avatar in ``seen``, at most ``d_max``."""
+        near-collision with a body in ``seen`` (each with its near-collision distance,
+        m), at most ``d_max``."""
         wx = speed_mps * math.cos(heading_V)
         wy = speed_mps * math.sin(heading_V)
-        limit = self.model.user_avoid_distance_m
         f = d_max
-        for avatar in seen:
-            rx = avatar.x_m - vx
-            ry = avatar.y_m - vy
-            near = limit if math.hypot(rx, ry) > limit else min(limit, BODIES_TOUCH_M)
+        for body, near in seen:
             d = near_collision_distance_m(
-                rx, ry, avatar.vx_mps - wx, avatar.vy_mps - wy, speed_mps, near
+                body.x_m - vx, body.y_m - vy, body.vx_mps - wx, body.vy_mps - wy, speed_mps, near
             )
             f = min(f, d)
         return f

@@ -35,6 +35,7 @@ from controller.core.metrics import SessionMetrics
 from controller.core.params import Params
 from controller.core.presets import preset_of
 from controller.core.room import Room, load_room
+from controller.core.shared_view import DOG, ShownBody, TrackedUser, shown_to
 from controller.core.step import (
     USER_RADIUS_M,
     Inputs,
@@ -48,12 +49,7 @@ from controller.core.step import (
 from controller.core.tracking import TrackingSample
 from controller.sim.body import RobotBody, RobotBodyFactory
 from controller.sim.noise import FastRandom
-from controller.sim.participant import (
-    DogPercept,
-    Participant,
-    colocated_avatar,
-    draw_model,
-)
+from controller.sim.participant import DogPercept, Participant, draw_model
 from controller.sim.pathfile import RecordedPath, load_recorded_path
 from controller.sim.planner import RoutePlanner
 from controller.sim.replay import ReplayParticipant, ResetTrigger, start_transform
@@ -145,6 +141,7 @@ class SimWorld:
         self.room.check_fits(self.params.reset_buffer_m)
         seed = config.seed + user_index * USER_SEED_STRIDE
         self.user_index = user_index
+        self.user_id = f"u{user_index + 1}"
         self.rng = FastRandom(seed)
         self.model = draw_model(self.rng, dict(config.participant))
         self.t_s = 0.0
@@ -202,6 +199,8 @@ class SimWorld:
         """Fastest true ground speed of the robot (its wheels, or dragged)."""
         self.robot_wheel_speed_max_mps = 0.0
         """Fastest wheel surface speed the robot's motors reached."""
+        self.robot_vxy_mps = (0.0, 0.0)
+        """The robot's true ground velocity over the last tick (m/s, frame P)."""
         if robot_model is None:  # the selected robot's wheels (ahg.robots)
             robot_model = RobotModel(mapping=registry.robots.get(self.params.robot).mapping)
         self.robot_model = robot_model
@@ -272,27 +271,38 @@ class SimWorld:
         self._goal_xy = goal
         return self.planner.plan(from_xy, goal)
 
-    def body(self) -> tuple[float, float, float, float]:
-        """The participant's true position and velocity ``(x, y, vx, vy)`` (m, m/s,
-        frame P): what another user sees of them (:func:`colocated_avatar`)."""
+    def body(self) -> TrackedUser:
+        """The participant's and the robot's true poses and velocities (m, m/s, frame
+        P): what the shared VE shows another user of them
+        (:func:`controller.core.shared_view.shown_to`)."""
         p = self.participant
         pose = p.pose
         speed = p.speed_mps if isinstance(p, Participant) else 0.0
-        return (pose.x_m, pose.y_m, speed * math.cos(pose.yaw_rad), speed * math.sin(pose.yaw_rad))
+        robot = None if self.robot is None else self.robot.state
+        return TrackedUser(
+            self.user_id,
+            pose,
+            speed * math.cos(pose.yaw_rad),
+            speed * math.sin(pose.yaw_rad),
+            None if robot is None else Pose2(robot.x_m, robot.y_m, robot.yaw_rad),
+            *self.robot_vxy_mps,
+        )
 
     def sense(
         self,
         dt_s: float,
         previous: Outputs | None,
-        others: Sequence[tuple[float, float, float, float]] = (),
+        others: Sequence[TrackedUser] = (),
     ) -> TrackingSample:
         """Move the bodies for ``dt_s`` and return the tracked poses.
 
         The participant reacts to the previous outputs (redirection, reset,
-        leash force) and to the other users' avatars (``others``: their
-        :meth:`body`, drawn in this user's VE by :func:`colocated_avatar`); the
-        robot's physics runs under its latest command, and a leash stretched
-        past its maximum drags the robot after the hand.
+        leash force, its dog) and walks round what the VE shows it: its own dog
+        and the other users (``others``: their :meth:`body`) as avatars and their
+        robots as dogs, drawn co-located through this user's ``T_VP``
+        (:func:`controller.core.shared_view.shown_to`); the robot's physics runs
+        under its latest command, and a leash stretched past its maximum drags
+        the robot after the hand.
         """
         self.t_s += dt_s
         participant = self.participant
@@ -307,8 +317,19 @@ class SimWorld:
                     None if dog is None else DogPercept(dog.x_m, dog.y_m, dog.speed_mps, dog.mode)
                 )
                 T = previous.T_VP
-                avatars = tuple(colocated_avatar(T, *body) for body in others)
-                pose = participant.update(dt_s, T, previous.reset, pull, seen, avatars)
+                shown = shown_to(self.user_id, T, others)
+                if dog is not None:  # its own dog, where the renderer draws it
+                    own = ShownBody(
+                        self.user_id,
+                        DOG,
+                        dog.x_m,
+                        dog.y_m,
+                        dog.yaw_rad,
+                        dog.speed_mps * math.cos(dog.yaw_rad),
+                        dog.speed_mps * math.sin(dog.yaw_rad),
+                    )
+                    shown = (own, *shown)
+                pose = participant.update(dt_s, T, previous.reset, pull, seen, shown)
             else:  # an exact path replay: the recording walks, it sees nothing
                 pose = participant.update(dt_s, previous.T_VP, previous.reset, pull)
         hand = hand_pose(pose)
@@ -329,6 +350,10 @@ class SimWorld:
                 self.robot_dragged_s += dt_s
             state = robot.state
             if dt_s > 0.0:
+                self.robot_vxy_mps = (
+                    (state.x_m - before.x_m) / dt_s,
+                    (state.y_m - before.y_m) / dt_s,
+                )
                 ground = math.hypot(state.x_m - before.x_m, state.y_m - before.y_m) / dt_s
                 self.robot_ground_speed_max_mps = max(self.robot_ground_speed_max_mps, ground)
             self.robot_wheel_speed_max_mps = max(

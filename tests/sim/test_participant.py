@@ -14,13 +14,13 @@ import pytest
 from controller.core.frames import Pose2, Transform2
 from controller.core.resets import ResetState
 from controller.core.room import room_from_dict
+from controller.core.shared_view import AVATAR, DOG, ShownBody
 from controller.sim.participant import (
+    BODIES_TOUCH_M,
     DRAWN,
-    AvatarPercept,
     DogPercept,
     Participant,
     ParticipantModel,
-    colocated_avatar,
     draw_model,
     near_collision_distance_m,
 )
@@ -170,7 +170,7 @@ def test_without_anticipation_a_fast_walker_overruns_the_indicator() -> None:
     assert room.signed_distance(p.x_m, p.y_m) < 0.0
 
 
-# --- other users (Moussaid et al. 2011 heuristics against the avatars seen) -------------
+# --- bodies seen (Moussaid et al. 2011 heuristics against the avatars and dogs shown) ----
 
 
 def pair(model: ParticipantModel, gap_m: float, lateral_m: float = 0.0) -> list[Participant]:
@@ -185,9 +185,13 @@ def pair(model: ParticipantModel, gap_m: float, lateral_m: float = 0.0) -> list[
     return [a, b]
 
 
-def body(p: Participant) -> AvatarPercept:
+def avatar(x_m: float, y_m: float, vx_mps: float = 0.0, vy_mps: float = 0.0) -> ShownBody:
+    return ShownBody("u2", AVATAR, x_m, y_m, math.atan2(vy_mps, vx_mps), vx_mps, vy_mps)
+
+
+def body(p: Participant) -> ShownBody:
     v = p.speed_mps
-    return AvatarPercept(p.x_m, p.y_m, v * math.cos(p.yaw_rad), v * math.sin(p.yaw_rad))
+    return avatar(p.x_m, p.y_m, v * math.cos(p.yaw_rad), v * math.sin(p.yaw_rad))
 
 
 def closest_approach(walkers: list[Participant], seconds: float, see: bool = True) -> float:
@@ -216,14 +220,6 @@ def test_near_collision_distance_is_where_the_predicted_gap_falls_below_the_limi
     assert near_collision_distance_m(0.8, 0.0, 1.0, 0.0, 1.0, 1.0) == math.inf
 
 
-def test_a_colocated_avatar_is_where_the_person_is_relative_to_the_viewer() -> None:
-    T = Transform2(0.7, 3.0, -2.0)
-    viewer = T.apply(1.0, 1.0)
-    a = colocated_avatar(T, 2.0, 1.0, 0.0, 1.0)
-    assert math.hypot(a.x_m - viewer[0], a.y_m - viewer[1]) == pytest.approx(1.0)
-    assert (a.vx_mps, a.vy_mps) == pytest.approx((-math.sin(0.7), math.cos(0.7)))
-
-
 def test_head_on_walkers_pass_each_other_instead_of_colliding() -> None:
     model = quiet()
     blind = closest_approach(pair(model, 8.0, 0.1), 8.0, see=False)
@@ -237,7 +233,7 @@ def test_head_on_walkers_pass_each_other_instead_of_colliding() -> None:
 def test_a_standing_avatar_on_the_way_is_walked_round_and_the_route_resumed() -> None:
     model = quiet()
     p = walker(model)
-    standing = [AvatarPercept(4.0, 0.05, 0.0, 0.0)]
+    standing = [avatar(4.0, 0.05)]
     closest = math.inf
     for _ in range(round(8.0 / DT)):
         p.update(DT, Transform2.identity(), None, None, None, standing)
@@ -251,10 +247,49 @@ def test_avoidance_is_inert_alone_out_of_view_and_switched_off() -> None:
     alone = walker(model)
     run(alone, 5.0, reset=None)
     behind = walker(model)
-    run(
-        behind, 5.0, reset=None, avatars=[AvatarPercept(-1.0, 0.0, 1.0, 0.0)]
-    )  # follows, out of view
+    run(behind, 5.0, reset=None, shown=[avatar(-1.0, 0.0, 1.0, 0.0)])  # follows, out of view
     assert behind.pose == alone.pose
     off = walker(quiet(user_avoid_horizon_m=0.0))
-    run(off, 5.0, reset=None, avatars=[AvatarPercept(3.0, 0.0, 0.0, 0.0)])
+    run(off, 5.0, reset=None, shown=[avatar(3.0, 0.0)])
     assert off.pose == alone.pose
+
+
+def closest_to(p: Participant, seconds: float, body: ShownBody) -> float:
+    closest = math.inf
+    for _ in range(round(seconds / DT)):
+        p.update(DT, Transform2.identity(), None, None, None, [body])
+        closest = min(closest, math.hypot(p.x_m - body.x_m, p.y_m - body.y_m))
+    return closest
+
+
+def test_a_dog_on_the_way_is_walked_round_closer_than_an_avatar() -> None:
+    """A dog is avoided as bodies touching (the walker's radius plus the dog's), an
+    avatar at the near-collision distance of people (about 1 m)."""
+    model = quiet()
+    blind = walker(model)
+    dog = ShownBody("u2", DOG, 4.0, 0.05, 0.0, 0.0, 0.0)
+    closest = math.inf
+    for _ in range(round(8.0 / DT)):
+        blind.update(DT, Transform2.identity(), None)
+        closest = min(closest, math.hypot(blind.x_m - 4.0, blind.y_m - 0.05))
+    assert closest < 0.1  # not shown, it is walked into
+    p = walker(model)
+    to_dog = closest_to(p, 8.0, dog)
+    touch = 0.5 * BODIES_TOUCH_M + model.dog_body_radius_m
+    assert to_dog > touch - 0.05  # bodies never overlap (a tick's step of slack)
+    assert p.x_m > 8.0 and abs(p.yaw_rad) < math.radians(5.0)  # past it, on its way
+    to_avatar = closest_to(walker(model), 8.0, dog._replace(kind=AVATAR))
+    assert to_avatar > model.user_avoid_distance_m - 0.3 > to_dog
+
+
+def test_a_dog_walking_alongside_is_no_obstacle() -> None:
+    """Its own dog beside and ahead, moving with it, predicts no collision."""
+    model = quiet()
+    alone = walker(model)
+    run(alone, 3.0, reset=None)
+    p = walker(model)
+    for _ in range(round(3.0 / DT)):
+        v = p.speed_mps
+        dog = ShownBody("u1", DOG, p.x_m + 0.9, p.y_m + 0.3, p.yaw_rad, v, 0.0)
+        p.update(DT, Transform2.identity(), None, None, None, [dog])
+    assert p.pose == alone.pose

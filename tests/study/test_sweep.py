@@ -102,6 +102,7 @@ def test_the_shipped_grid_loads_and_spans_the_assumptions() -> None:
         "participant.tug_lag_steps",
         "participant.leader_speed_weight",
         "participant.dog_attraction",
+        "participant.dog_body_radius_m",
     } <= varied
     assert {c.get("room") for c in grid.cells} == {"lab-4x4", "lab-6x6"}
 
