@@ -18,7 +18,8 @@ names in ``Params`` (:mod:`controller.core.registry`):
    every walker sweeps in the next moment (:mod:`controller.core.clearance`),
    inside the room;
 4. robot model (``params.robot``): the drive's wheel speeds toward that goal,
-   then the supervisors (room margin, other users and robots);
+   then the supervisors (evasion of every user and robot that could meet it,
+   :func:`controller.core.drive.evade`; room margin; other users and robots);
 5. leash: tension and the force on the user's hand.
 
 Stages 2-5 run in the ``haptics`` condition; in ``none`` (the paper's
