@@ -21,7 +21,7 @@ import json
 import logging
 import math
 import time
-from typing import Any, NamedTuple, cast
+from typing import Any
 
 from controller.core.frames import Pose2, Transform2
 from controller.core.leash import SLACK, LeashForce, leash_force
@@ -39,16 +39,14 @@ HMD_HEIGHT_M = 1.7
 HAND_HEIGHT_M = 1.0
 
 
-class _Seen(NamedTuple):
-    """The part of the controller's outputs the simulated bodies react to."""
-
-    T_VP: Transform2
-    reset: ResetState | None
-    leash: LeashForce
-    user_V: Pose2 | None
-    dog: None = None
-    """Not fed from ``vr/dog``: this participant does not see the dog
-    (docs/participant-model.md)."""
+def _seen(
+    T_VP: Transform2, reset: ResetState | None, leash: LeashForce, user_V: Pose2 | None
+) -> Outputs:
+    """The part of the controller's outputs the simulated bodies react to, as real
+    :class:`Outputs` (the compiled ``SimWorld.sense`` reads its fields by position, so a
+    shorter look-alike tuple fails there). No dog: this participant is not fed
+    ``vr/dog`` and does not see it (docs/participant-model.md)."""
+    return Outputs(0.0, T_VP, None, user_V, 0.0, 0, math.nan, reset, None, (), leash=leash)
 
 
 class TrackSim:
@@ -180,10 +178,10 @@ class TrackSim:
             self._request_session(now_s)
         world = self.world
         user_V = None
-        seen = _Seen(self.T_VP, self.reset, self.leash, user_V)
+        seen = _seen(self.T_VP, self.reset, self.leash, user_V)
         before = world.participant.pose
         robot_before = world.robot.state if world.robot is not None else None
-        sample = world.sense(dt, cast(Outputs, seen) if self.running else None)
+        sample = world.sense(dt, seen if self.running else None)
         hmd, hand, robot = sample.hmd, sample.leash, sample.robot
         assert hmd is not None
         p = self.params
@@ -215,9 +213,7 @@ class TrackSim:
                 s.x_m - robot_before.x_m, s.y_m - robot_before.y_m
             )
         if self.running:
-            world.observe(
-                cast(Outputs, _Seen(self.T_VP, self.reset, self.leash, self.T_VP.apply_pose(hmd)))
-            )
+            world.observe(_seen(self.T_VP, self.reset, self.leash, self.T_VP.apply_pose(hmd)))
 
     def _request_session(self, now_s: float) -> None:
         self._last_request_s = now_s
