@@ -105,11 +105,15 @@ def _ext_modules() -> list[Any]:
     digests = {package: _digests(paths) for package, paths in sources.items()}
     try:
         modules = mypycify(
-            [str(p.relative_to(HERE)) for paths in sources.values() for p in paths],
+            # The build's isolated environment has no numpy, trimesh or scipy, so a
+            # ``type: ignore`` that the developer's mypy needs is unused here.
+            ["--no-warn-unused-ignores"]
+            + [str(p.relative_to(HERE)) for paths in sources.values() for p in paths],
             opt_level=os.environ.get("MYPYC_OPT_LEVEL", "3"),
             group_name="controller_core",
         )
-    except Exception as error:  # mypyc could not translate: build pure
+    except (Exception, SystemExit) as error:  # mypyc could not translate (or type-check,
+        # which exits): build pure
         _notice(f"mypyc failed: {type(error).__name__}")
         return []
     COMPILED.update(digests)
