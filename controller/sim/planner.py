@@ -350,7 +350,8 @@ class AheadPlanner(RoutePlanner):
 
         self._rng = random.Random(seed)
         self._ready: list[tuple[tuple[float, float], int]] = []  # (goal, cell index), oldest first
-        self._lock = threading.Lock()  # _ready and _cache: the executor's thread adds to them
+        # _ready and _cache: the executor's thread adds to them, and notifies waiters
+        self._lock = threading.Condition()
         self._pool: ProcessPoolExecutor | None = None
         self.inline_searches = 0
         """Picks that found no searched goal in range (each searched inside a tick)."""
@@ -387,6 +388,12 @@ class AheadPlanner(RoutePlanner):
     def ready_goals(self) -> int:
         """Goals searched and not yet handed out."""
         return len(self._ready)
+
+    def wait_ready(self, count: int, timeout_s: float) -> bool:
+        """Block until at least ``count`` goals are ready (woken by each search that comes
+        back); ``False`` if ``timeout_s`` passed first."""
+        with self._lock:
+            return self._lock.wait_for(lambda: len(self._ready) >= count, timeout_s)
 
     def explore_goal(self, rng: object, from_xy: tuple[float, float]) -> tuple[float, float]:
         """The oldest searched goal :data:`EXPLORE_MIN_M`-:data:`EXPLORE_MAX_M` from
@@ -435,6 +442,7 @@ class AheadPlanner(RoutePlanner):
                 _, dropped = self._ready.pop(0)
                 if all(index != dropped for _, index in self._ready):
                     self._cache.pop(dropped, None)
+            self._lock.notify_all()
 
 
 _WORKER_GRAPH: list[Any] = []

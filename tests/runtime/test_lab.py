@@ -1,7 +1,5 @@
 """The simulated lab behind ``ahg demo`` (controller/runtime/lab.py)."""
 
-import time
-
 from controller.core.params import Params
 from controller.runtime.lab import simulated_controller
 from controller.sim.planner import AHEAD_GOALS, AheadPlanner
@@ -16,10 +14,7 @@ def test_an_explore_session_starts_on_a_goal_searched_ahead() -> None:
     try:
         planner = lab.planner
         assert isinstance(planner, AheadPlanner)
-        deadline = time.monotonic() + 120.0
-        while planner.ready_goals() < AHEAD_GOALS:
-            assert time.monotonic() < deadline, "the search worker did not answer in time"
-            time.sleep(0.05)
+        assert planner.wait_ready(AHEAD_GOALS, 120.0), "the search worker did not answer in time"
         lab.new_worlds("haptics")
         assert planner.inline_searches == 0
     finally:

@@ -2,8 +2,7 @@
 
 import math
 import random
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import pytest
 
@@ -29,26 +28,20 @@ def ahead(city: City) -> Iterator[AheadPlanner]:
     planner.close()
 
 
-def wait_for(condition: Callable[[], bool], timeout_s: float = 120.0) -> None:
-    """Until ``condition()`` holds (the worker process starts and searches meanwhile)."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, "the search worker did not answer in time"
-        time.sleep(0.05)
-
-
 def test_a_goal_searched_ahead_gives_the_inline_route(city: City, ahead: AheadPlanner) -> None:
     task = city.task
     assert task is not None
     start = task.start_xy
     ahead.start(start)
-    wait_for(lambda: ahead.ready_goals() == AHEAD_GOALS)
+    assert ahead.wait_ready(AHEAD_GOALS, 120.0), "the search worker did not answer in time"
+    assert ahead.ready_goals() == AHEAD_GOALS
     goal = ahead.explore_goal(random.Random(1), start)
     assert EXPLORE_MIN_M <= math.dist(goal, start) <= EXPLORE_MAX_M
     assert ahead.inline_searches == 0
     assert ahead.plan(start, goal) == RoutePlanner(city).plan(start, goal)
     # The pick asked for two more: one near the start, one near the goal.
-    wait_for(lambda: ahead.ready_goals() == AHEAD_GOALS + 1)
+    assert ahead.wait_ready(AHEAD_GOALS + 1, 120.0), "the search worker did not answer"
+    assert ahead.ready_goals() == AHEAD_GOALS + 1
 
 
 def test_a_started_planner_has_a_goal_before_its_worker_answers(
