@@ -19,6 +19,7 @@ import trimesh
 import viser
 import viser.uplot
 
+from console.assigned import Assigned, wxyz_mrad, xyz_mm
 from console.geometry import (
     Trail,
     arc_points,
@@ -30,7 +31,6 @@ from console.geometry import (
 )
 from console.view import SceneFrame
 from controller.core.city import OBSTACLE_MIN_HEIGHT_M, City
-from controller.core.frames import wxyz_from_yaw
 from controller.core.room import Room
 
 __all__ = ["CITY_SINK_M", "LAYERS", "TRAIL_EVERY", "SceneRenderer"]
@@ -77,6 +77,16 @@ LAYERS = (
 )
 
 
+def _segment(a: tuple[float, float, float], b: tuple[float, float, float]) -> np.ndarray:
+    """One line segment from ``a`` to ``b`` (m) as viser's (1, 2, 3) float32 points."""
+    return np.array([[a, b]], np.float32)
+
+
+def _leash_points(hand: Any, robot: Any) -> np.ndarray:
+    """The leash from the hand (drawn at 0.95 m) to the robot's collar (0.1 m), to the mm."""
+    return _segment(xyz_mm(hand.x_m, hand.y_m, 0.95), xyz_mm(robot.x_m, robot.y_m, 0.1))
+
+
 class SceneRenderer:
     """The scene nodes of one viser server and the code that draws a frame into them.
 
@@ -115,6 +125,8 @@ class SceneRenderer:
             overlay if overlay is not None else dict.fromkeys(LAYERS, True)
         )
         self._present: dict[int, bool] = {}
+        self._set = Assigned()
+        """Every per-frame assignment to a node goes through this (console/assigned.py)."""
         self._layer_of: dict[int, str] = {}
         self._zones_for = zones
         self.frame: SceneFrame | None = None
@@ -133,7 +145,7 @@ class SceneRenderer:
     def _show(self, handle: Any, present: bool) -> None:
         """Visible when its data exists and its layer is on."""
         self._present[id(handle)] = present
-        handle.visible = present and self.layer_on[self._layer_of[id(handle)]]
+        self._set.put(handle, "visible", present and self.layer_on[self._layer_of[id(handle)]])
 
     def _build(self, zones: tuple[float, float]) -> None:
         if not self.overlay:
@@ -404,6 +416,7 @@ class SceneRenderer:
         handles += [nodes[key] for nodes in self._others.values() for key in OTHER_NODES]
         for handle in handles:
             handle.remove()
+            self._set.forget(handle)
         self._others.clear()
         self._user_label = None
 
@@ -462,7 +475,9 @@ class SceneRenderer:
         def toggled(_: Any) -> None:
             self.layer_on[name] = bool(box.value)
             for handle in self._layer_nodes[name]:
-                handle.visible = self.layer_on[name] and self._present.get(id(handle), True)
+                self._set.put(
+                    handle, "visible", self.layer_on[name] and self._present.get(id(handle), True)
+                )
 
         return toggled
 
@@ -542,28 +557,28 @@ class SceneRenderer:
             user, robot, dog = other.user_P, other.robot, other.dog_P
             self._show(nodes["user"], user is not None)
             if user is not None:
-                nodes["user"].position = (user.x_m, user.y_m, 0.0)
-                nodes["user"].wxyz = wxyz_from_yaw(user.yaw_rad)
-                nodes["body"].color = (
+                self._set.put(nodes["user"], "position", xyz_mm(user.x_m, user.y_m, 0.0))
+                self._set.put(nodes["user"], "wxyz", wxyz_mrad(user.yaw_rad))
+                self._set.put(
+                    nodes["body"],
+                    "color",
                     COLOR_USER_RESET
                     if other.resetting
-                    else USER_COLORS[other.index % len(USER_COLORS)]
+                    else USER_COLORS[other.index % len(USER_COLORS)],
                 )
             self._show(nodes["robot"], robot is not None)
             if robot is not None:
-                nodes["robot"].position = (robot.x_m, robot.y_m, 0.0)
-                nodes["robot"].wxyz = wxyz_from_yaw(robot.yaw_rad)
+                self._set.put(nodes["robot"], "position", xyz_mm(robot.x_m, robot.y_m, 0.0))
+                self._set.put(nodes["robot"], "wxyz", wxyz_mrad(robot.yaw_rad))
             self._show(nodes["dog"], dog is not None)
             if dog is not None:
-                nodes["dog"].position = (dog.x_m, dog.y_m, 0.0)
-                nodes["dog"].wxyz = wxyz_from_yaw(dog.yaw_rad)
+                self._set.put(nodes["dog"], "position", xyz_mm(dog.x_m, dog.y_m, 0.0))
+                self._set.put(nodes["dog"], "wxyz", wxyz_mrad(dog.yaw_rad))
             hand = other.hand
             leash = other.leash_on and hand is not None and robot is not None
             self._show(nodes["leash"], leash)
             if leash and hand is not None and robot is not None:
-                nodes["leash"].points = np.array(
-                    [[[hand.x_m, hand.y_m, 0.95], [robot.x_m, robot.y_m, 0.1]]], np.float32
-                )
+                self._set.put(nodes["leash"], "points", _leash_points(hand, robot))
         for user_id, nodes in self._others.items():  # followed now, or gone
             if user_id not in seen:
                 for key in OTHER_NODES:
@@ -590,12 +605,16 @@ class SceneRenderer:
             # nodes here; without a user followed, the city has no frame to be drawn in.
             if frame.user_id:
                 self._other_nodes(frame.user_id, frame.user_index)
-            self.h_city.visible = frame.T_VP is not None
+            self._set.put(self.h_city, "visible", frame.T_VP is not None)
             # The layer switches are the shared renderer's (it applies them to its own
             # nodes): apply them here too (viser sends only what changed).
             for name, handles in self._layer_nodes.items():
                 for handle in handles:
-                    handle.visible = self.layer_on[name] and self._present.get(id(handle), True)
+                    self._set.put(
+                        handle,
+                        "visible",
+                        self.layer_on[name] and self._present.get(id(handle), True),
+                    )
         if frame.others or self._others:
             self._draw_others(frame)
         zones = (frame.reset_buffer_m, frame.guidance_trigger_distance_m)
@@ -605,51 +624,53 @@ class SceneRenderer:
             self.h_guidance_zone.points = self._zone(frame.guidance_trigger_distance_m)
         if frame.T_VP is not None:
             wxyz, (x, y, _) = city_frame_pose(frame.T_VP)
-            self.h_city.wxyz = wxyz
-            self.h_city.position = (x, y, 0.0)
+            self._set.put(self.h_city, "wxyz", wxyz)
+            self._set.put(self.h_city, "position", xyz_mm(x, y, 0.0))
         user = frame.user_P
         self._show(self.h_user, user is not None)
         if user is not None:
-            self.h_user.position = (user.x_m, user.y_m, 0.0)
-            self.h_user.wxyz = wxyz_from_yaw(user.yaw_rad)
-            self.h_user_body.color = (
+            self._set.put(self.h_user, "position", xyz_mm(user.x_m, user.y_m, 0.0))
+            self._set.put(self.h_user, "wxyz", wxyz_mrad(user.yaw_rad))
+            self._set.put(
+                self.h_user_body,
+                "color",
                 COLOR_USER_RESET
                 if frame.resetting
-                else USER_COLORS[frame.user_index % len(USER_COLORS)]
+                else USER_COLORS[frame.user_index % len(USER_COLORS)],
             )
 
         robot = frame.robot
         self._show(self.h_robot, robot is not None)
         if robot is not None:
-            self.h_robot.position = (robot.x_m, robot.y_m, 0.0)
-            self.h_robot.wxyz = wxyz_from_yaw(robot.yaw_rad)
+            self._set.put(self.h_robot, "position", xyz_mm(robot.x_m, robot.y_m, 0.0))
+            self._set.put(self.h_robot, "wxyz", wxyz_mrad(robot.yaw_rad))
         r_star = frame.r_star_xy
         self._show(self.h_r_star, r_star is not None)
         if r_star is not None:
-            self.h_r_star.position = (r_star[0], r_star[1], 0.07)
+            self._set.put(self.h_r_star, "position", xyz_mm(r_star[0], r_star[1], 0.07))
         goal = frame.robot_goal_xy
         self._show(self.h_robot_goal, goal is not None)
         if goal is not None:
-            self.h_robot_goal.position = (goal[0], goal[1], 0.01)
+            self._set.put(self.h_robot_goal, "position", xyz_mm(goal[0], goal[1], 0.01))
         moving = frame.moving
         self._show(self.h_arc, moving)
         if moving and robot is not None and goal is not None:
             length = min(2.0, math.hypot(goal[0] - robot.x_m, goal[1] - robot.y_m))
             if frame.drive_left_mps + frame.drive_right_mps < 0.0:
                 length = -length
-            self.h_arc.points = polyline_segments(
-                arc_points(robot, frame.drive_curvature_per_m, length, z_m=0.03)
+            self._set.put(
+                self.h_arc,
+                "points",
+                polyline_segments(arc_points(robot, frame.drive_curvature_per_m, length, z_m=0.03)),
             )
 
         hand = frame.hand
         leash_on = hand is not None and robot is not None and frame.leash_on
         self._show(self.h_leash, leash_on)
         if leash_on and hand is not None and robot is not None:
-            self.h_leash.points = np.array(
-                [[[hand.x_m, hand.y_m, 0.95], [robot.x_m, robot.y_m, 0.1]]], np.float32
-            )
+            self._set.put(self.h_leash, "points", _leash_points(hand, robot))
             color = tension_color(frame.tension_n, frame.tug_tension_n, frame.leash_max_tension_n)
-            self.h_leash.colors = np.array([[color, color]], np.uint8)
+            self._set.put(self.h_leash, "colors", np.array([[color, color]], np.uint8))
 
         dog = frame.dog
         target = dog.target_xy_V if dog is not None else None
@@ -658,13 +679,19 @@ class SceneRenderer:
         distracting = dog is not None and dog.mode != "follow"
         self._show(self.h_dog_line, distracting and target is not None)
         if dog is not None:
-            self.h_dog.position = (dog.x_m, dog.y_m, 0.0)
-            self.h_dog.wxyz = wxyz_from_yaw(dog.yaw_rad)
+            self._set.put(self.h_dog, "position", xyz_mm(dog.x_m, dog.y_m, 0.0))
+            self._set.put(self.h_dog, "wxyz", wxyz_mrad(dog.yaw_rad))
             if target is not None:
-                self.h_dog_goal.position = (target[0], target[1], CITY_SINK_M + 0.12)
-                self.h_dog_goal.color = COLOR_DOG_GOAL if distracting else COLOR_DOG
+                self._set.put(
+                    self.h_dog_goal, "position", xyz_mm(target[0], target[1], CITY_SINK_M + 0.12)
+                )
+                self._set.put(
+                    self.h_dog_goal, "color", COLOR_DOG_GOAL if distracting else COLOR_DOG
+                )
                 if distracting:
                     z = CITY_SINK_M + 0.1
-                    self.h_dog_line.points = np.array(
-                        [[[dog.x_m, dog.y_m, z], [target[0], target[1], z]]], np.float32
+                    self._set.put(
+                        self.h_dog_line,
+                        "points",
+                        _segment(xyz_mm(dog.x_m, dog.y_m, z), xyz_mm(target[0], target[1], z)),
                     )

@@ -20,6 +20,9 @@ from controller.sim.session import SessionConfig
 
 DT = 1 / 90
 
+DRAWN_TO_M = 0.0005 + 1e-9
+"""Positions are drawn rounded to the millimetre (console/assigned.py)."""
+
 
 @pytest.fixture
 def rig(lab_assets):
@@ -50,10 +53,12 @@ def test_city_frame_follows_the_redirection(rig):
     assert out.T_VP.yaw_rad != 0.0
     wxyz, (x, y, _) = city_frame_pose(out.T_VP)
     assert np.allclose(console.scene.h_city.wxyz, wxyz)
-    assert np.allclose(console.scene.h_city.position, (x, y, 0.0))
-    assert np.allclose(console.scene.h_user.position[:2], out.user_P.xy)
+    assert np.allclose(console.scene.h_city.position, (x, y, 0.0), rtol=0.0, atol=DRAWN_TO_M)
+    assert np.allclose(console.scene.h_user.position[:2], out.user_P.xy, rtol=0.0, atol=DRAWN_TO_M)
     # The dog is drawn in V under the city frame at dog_V.
-    assert np.allclose(console.scene.h_dog.position[:2], (out.dog.x_m, out.dog.y_m))
+    assert np.allclose(
+        console.scene.h_dog.position[:2], (out.dog.x_m, out.dog.y_m), rtol=0.0, atol=DRAWN_TO_M
+    )
 
 
 def test_sliders_follow_parameter_changes_without_echoing_commands(rig):

@@ -18,6 +18,9 @@ from controller.study.replay import Timeline
 
 TIMES = (0.0, 3.3, 7.5, 12.01, 19.99, 25.0)
 
+DRAWN_TO_M = 0.0005 + 1e-9
+"""Positions are drawn rounded to the millimetre (console/assigned.py)."""
+
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
@@ -98,7 +101,7 @@ def test_scrubbing_draws_the_recorded_pose_and_play_advances_at_speed(
     replay.render_once()
     want = timeline.state_at(7.5).user_P
     assert replay.frame.user_P == want
-    assert np.allclose(replay.scene.h_user.position[:2], want.xy)
+    assert np.allclose(replay.scene.h_user.position[:2], want.xy, rtol=0.0, atol=DRAWN_TO_M)
     assert "t = **7.50 s**" in replay.m_state.content
     assert f"x **{want.x_m:.3f}** m" in replay.m_state.content
     assert "Replay of s.mcap" in replay.h_header.content and "P-r" in replay.h_header.content
@@ -176,11 +179,11 @@ def test_a_shared_room_replay_draws_every_user_and_follows_one(shared):
         assert (other.user_id, other.index) == ("u2", 1)
         assert other.user_P == theirs.user_P and other.robot == theirs.robot
         nodes = console.scene._others["u2"]
-        assert np.allclose(nodes["user"].position[:2], theirs.user_P.xy)
-        assert np.allclose(nodes["robot"].position[:2], theirs.robot.xy)
+        assert np.allclose(nodes["user"].position[:2], theirs.user_P.xy, rtol=0.0, atol=DRAWN_TO_M)
+        assert np.allclose(nodes["robot"].position[:2], theirs.robot.xy, rtol=0.0, atol=DRAWN_TO_M)
         dog = theirs.dog_V
         dog_P = theirs.T_VP.inverse().apply(dog.x_m, dog.y_m)
-        assert np.allclose(nodes["dog"].position[:2], dog_P)
+        assert np.allclose(nodes["dog"].position[:2], dog_P, rtol=0.0, atol=DRAWN_TO_M)
         # Follow u2: u2's city, state and panels; u1 becomes the other user.
         console.follow("u2")
         console.render_once()
