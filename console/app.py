@@ -61,7 +61,7 @@ import viser
 from console.geometry import TimeSeries
 from console.questionnaire import PRESENCE_ITEMS, QuestionnaireForm
 from console.remote import ControllerLink, LiveState, RemoteQuestionnaire, follow
-from console.scene import TRAIL_EVERY, SceneRenderer
+from console.scene import TRAIL_EVERY, SceneRenderer, UserTrails
 from console.view import PLOT_KEYS, frame_from_state, room_frame
 from controller.core.city import City
 from controller.core.events import Event
@@ -229,6 +229,8 @@ class Console(ServedApp):
         """Each connected browser's choice of user (viser's threads add and drop them)."""
         self._browsers_lock = threading.Lock()
         self._user_ids: tuple[str, ...] = ()
+        self._user_trails: dict[str, UserTrails] = {}
+        """The trails of every user but the first (render thread)."""
         self._frame = 0
         self._session_number = -1
         self._event_seq = 0
@@ -474,6 +476,7 @@ class Console(ServedApp):
         frame = frame_from_state(raw)
         with self.server.atomic():
             self.scene.accumulate_trails(frame)
+            self._accumulate_others_trails(raw)
             self.scene.draw(frame)
             trails = self._frame % TRAIL_EVERY == 0
             if trails:
@@ -502,10 +505,30 @@ class Console(ServedApp):
             )
         frame = frame_from_state(follow(raw, browser.user)) if browser.user else room_frame(raw)
         overlay = browser.overlay
-        overlay.accumulate_trails(frame)
+        if browser.user:  # their trails so far, kept whoever was followed
+            overlay.use_trails(self._trails_of(browser.user))
+        else:
+            overlay.accumulate_trails(frame)
         overlay.draw(frame)
         if trails:
             overlay.send_trails()
+
+    def _trails_of(self, user: str) -> UserTrails:
+        trails = self._user_trails.get(user)
+        if trails is None:
+            trails = self._user_trails[user] = UserTrails(self.scene.trail_p.capacity)
+        return trails
+
+    def _accumulate_others_trails(self, raw: LiveState) -> None:
+        """Every user's trails but the first's (the shared scene's), whether or not a
+        browser follows them, so a browser that switches to a user sees where they went."""
+        for view in raw.users:
+            if view.user == raw.user:
+                continue
+            out = view.outputs
+            user_P = out.user_P if out is not None and out.user_P is not None else view.tracking.hmd
+            user_V = out.user_V if out is not None else None
+            self._trails_of(view.user).add(raw.session.number, user_P, user_V)
 
     def _set_users(self, user_ids: tuple[str, ...], browsers: list[_Browser]) -> None:
         """The controller's users changed (first state, or another controller)."""

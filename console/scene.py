@@ -31,9 +31,10 @@ from console.geometry import (
 )
 from console.view import SceneFrame
 from controller.core.city import OBSTACLE_MIN_HEIGHT_M, City
+from controller.core.frames import Pose2
 from controller.core.room import Room
 
-__all__ = ["CITY_SINK_M", "LAYERS", "TRAIL_EVERY", "SceneRenderer"]
+__all__ = ["CITY_SINK_M", "LAYERS", "TRAIL_EVERY", "SceneRenderer", "UserTrails"]
 
 CITY_SINK_M = 0.16
 """The city is drawn this much below the room's floor so the room's markings
@@ -87,6 +88,27 @@ def _leash_points(hand: Any, robot: Any) -> np.ndarray:
     return _segment(xyz_mm(hand.x_m, hand.y_m, 0.95), xyz_mm(robot.x_m, robot.y_m, 0.1))
 
 
+class UserTrails:
+    """One user's physical (P) and virtual (V) trails, started afresh on a new key
+    (another session, another user followed)."""
+
+    def __init__(self, capacity: int) -> None:
+        self.p = Trail(capacity, min_step_m=0.05, z_m=0.03)
+        self.v = Trail(capacity, min_step_m=0.05, z_m=CITY_SINK_M + 0.04)
+        self.key: int | None = None
+
+    def add(self, key: int, user_P: Pose2 | None, user_V: Pose2 | None) -> None:
+        """The user's positions now (m; either may be missing)."""
+        if key != self.key:
+            self.key = key
+            self.p.clear()
+            self.v.clear()
+        if user_P is not None:
+            self.p.add(user_P.x_m, user_P.y_m)
+        if user_V is not None:
+            self.v.add(user_V.x_m, user_V.y_m)
+
+
 class SceneRenderer:
     """The scene nodes of one viser server and the code that draws a frame into them.
 
@@ -116,10 +138,9 @@ class SceneRenderer:
         self.overlay = overlay is not None
         self.room = room
         self.city = city
-        self.trail_p = Trail(trail_points, min_step_m=0.05, z_m=0.03)
-        self.trail_v = Trail(trail_points, min_step_m=0.05, z_m=CITY_SINK_M + 0.04)
+        self.trails = UserTrails(trail_points)
+        """The trails drawn (:meth:`use_trails` may swap in another user's)."""
         self._trail_sent = (-1, -1)
-        self._trail_key: int | None = None
         self._layer_nodes: dict[str, list[Any]] = {name: [] for name in LAYERS}
         self.layer_on: dict[str, bool] = (
             overlay if overlay is not None else dict.fromkeys(LAYERS, True)
@@ -482,17 +503,27 @@ class SceneRenderer:
         return toggled
 
     # --- drawing -----------------------------------------------------------------------
+    @property
+    def trail_p(self) -> Trail:
+        """The physical trail drawn (frame P)."""
+        return self.trails.p
+
+    @property
+    def trail_v(self) -> Trail:
+        """The virtual trail drawn (frame V, under the city's frame)."""
+        return self.trails.v
+
     def accumulate_trails(self, frame: SceneFrame) -> None:
         """Live: add the frame's user positions to the trails (cleared on a new
         ``trail_key``)."""
-        if frame.trail_key != self._trail_key:
-            self._trail_key = frame.trail_key
-            self.trail_p.clear()
-            self.trail_v.clear()
-        if frame.user_P is not None:
-            self.trail_p.add(frame.user_P.x_m, frame.user_P.y_m)
-        if frame.user_V is not None:
-            self.trail_v.add(frame.user_V.x_m, frame.user_V.y_m)
+        self.trails.add(frame.trail_key, frame.user_P, frame.user_V)
+
+    def use_trails(self, trails: UserTrails) -> None:
+        """Draw ``trails`` (kept by someone else, e.g. the console's per-user trails)
+        from now on; the next :meth:`send_trails` sends them whole."""
+        if trails is not self.trails:
+            self.trails = trails
+            self._trail_sent = (-1, -1)
 
     def send_trails(self) -> None:
         """Send the trails that changed since the last call. Trails are long and change

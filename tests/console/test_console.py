@@ -122,3 +122,50 @@ def test_session_panel_shows_the_guidance_metrics(rig):
     assert f"BiPs/100 m **{figures['bips_per_100m']:.1f}**" in text
     assert "first BiP **" in text and "guidance → reset < 3 s **" in text
     assert "robot behind **" in text and "leash taut **" in text
+
+
+def test_every_users_trail_is_kept_whether_or_not_anyone_follows_them(lab_assets):
+    from controller.core.city import load_city
+    from controller.core.room import load_room
+
+    controller, _ = simulated_controller(
+        SessionConfig(room="lab-6x6", task="explore", duration_s=600.0, users=2),
+        room=load_room("lab-6x6"),
+        city=load_city("city"),
+    )
+    console = serve(controller, "127.0.0.1", 0, state_rate_hz=90.0)
+    console.stop_rendering()
+    try:
+        controller.submit(Command("session", {"action": "start", "participant": "p"}, who="t"))
+        t = 100.0
+        walked = []
+        for _ in range(round(10.0 / DT)):
+            t += DT
+            controller.tick(t)
+            console.render_once()
+            walked.append(controller.snapshot().users[1].outputs.user_P)
+        u2 = console._trails_of("u2")
+        assert len(u2.p) > 10 and len(u2.v) > 10
+        # Its newest point is where u2 is; the first user's trail is the shared scene's.
+        assert np.allclose(u2.p.points()[-1, :2], walked[-1].xy, atol=0.06)
+        assert "u1" not in console._user_trails and len(console.scene.trail_p) > 10
+        # A new session starts every trail afresh.
+        controller.submit(Command("session", {"action": "stop"}, who="t"))
+        controller.submit(Command("session", {"action": "start", "participant": "q"}, who="t"))
+        for _ in range(3):
+            t += DT
+            controller.tick(t)
+            console.render_once()
+        assert 1 <= len(u2.p) <= 2
+        # A renderer that takes them (a browser's overlay following u2) draws them whole
+        # on its next send.
+        for _ in range(round(3.0 / DT)):
+            t += DT
+            controller.tick(t)
+            console.render_once()
+        console.scene.use_trails(u2)
+        console.scene.send_trails()
+        assert len(u2.p) > 10
+        assert np.allclose(np.asarray(console.scene.h_trail_p.points), u2.p.segments())
+    finally:
+        console.stop()

@@ -54,6 +54,8 @@ def test_two_users_drawn_and_one_followed(demo: Demo, open_console):
     overlay = browser.overlay
     assert overlay.frame.user_id == "u2"
     assert [o.user_id for o in overlay.frame.others] == ["u1"]
+    # u2's trail so far, kept while nobody followed u2, not one started at the switch.
+    assert overlay.trails is console._trails_of("u2") and len(overlay.trail_p) > 5
     # Nothing changed for the other browser: it draws the shared scene, which follows u1.
     assert console.browser_user(other.client_id) is None
     assert console._browsers[other.client_id].overlay is None
