@@ -37,6 +37,7 @@ __all__ = [
     "centre_side_m",
     "choose_distract_goal",
     "follow_target",
+    "held_to",
     "move_dog",
     "move_within_limits",
     "robot_limits",
@@ -276,6 +277,19 @@ def move_dog(
     )
 
 
+def held_to(
+    point_xy: tuple[float, float], anchor_xy: tuple[float, float], gap_m: float
+) -> tuple[float, float]:
+    """``point_xy`` moved straight toward ``anchor_xy`` until it is at most ``gap_m``
+    from it (unchanged when already that near; m, any one frame)."""
+    dx = point_xy[0] - anchor_xy[0]
+    dy = point_xy[1] - anchor_xy[1]
+    d = math.hypot(dx, dy)
+    if d <= gap_m:
+        return point_xy
+    return (anchor_xy[0] + dx * gap_m / d, anchor_xy[1] + dy * gap_m / d)
+
+
 class DogMemory(NamedTuple):
     """The dog's own state beyond its pose in V (``ObjectState.memory``).
 
@@ -424,10 +438,16 @@ class Dog:
         ``r* = T_VP^-1 dog_V`` moves only as the robot can."""
         params = ctx.params
         memory: DogMemory = dog.memory if isinstance(dog.memory, DogMemory) else NO_MEMORY
+        T = ctx.T_VP
+        gap = params.companion_robot_gap_m
+        robot = ctx.robot_xy if gap > 0.0 else None
         if not params.companion_within_robot_limits:
             moved = move_dog(dog, tx, ty, params, ctx.dt_s)
+            if robot is not None:
+                px, py = held_to(T.apply_inverse(moved.x_m, moved.y_m), robot, gap)
+                hx, hy = T.apply(px, py)
+                moved = moved._replace(x_m=hx, y_m=hy)
             return moved._replace(memory=memory._replace(pace=None))
-        T = ctx.T_VP
         pace = memory.pace
         if pace is None:
             px, py = T.apply_inverse(dog.x_m, dog.y_m)
@@ -435,6 +455,9 @@ class Dog:
         ptx, pty = T.apply_inverse(tx, ty)
         limits = robot_limits(params, ctx.wheel_separation_m)
         pace = move_within_limits(pace, ptx, pty, limits, ctx.dt_s)
+        if robot is not None:
+            px, py = held_to((pace.x_m, pace.y_m), robot, gap)
+            pace = pace._replace(x_m=px, y_m=py)
         x, y = T.apply(pace.x_m, pace.y_m)
         return ObjectState(
             x,

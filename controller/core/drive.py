@@ -35,6 +35,7 @@ __all__ = [
     "DriveCommand",
     "DriveState",
     "Mover",
+    "Tether",
     "drive_step",
     "evade",
     "goal_velocity",
@@ -376,6 +377,33 @@ class Mover(NamedTuple):
     distance_m: float
 
 
+class Tether(NamedTuple):
+    """The leash as :func:`evade` predicts it (frame P): the handle's position (m) and
+    velocity (m/s), and the handle-robot distance (m) at which the leash is at its
+    maximum tension and drags the robot after the hand instead of stretching."""
+
+    x_m: float
+    y_m: float
+    vx_mps: float
+    vy_mps: float
+    reach_m: float
+
+
+def _tethered(rx: float, ry: float, tether: Tether | None, t_s: float) -> tuple[float, float]:
+    """A predicted robot position ``t_s`` ahead, pulled back within the leash's reach of
+    the handle predicted straight on (where a leash at its maximum drags it)."""
+    if tether is None:
+        return rx, ry
+    hx = tether.x_m + tether.vx_mps * t_s
+    hy = tether.y_m + tether.vy_mps * t_s
+    dx = rx - hx
+    dy = ry - hy
+    d = math.hypot(dx, dy)
+    if d <= tether.reach_m:
+        return rx, ry
+    return hx + dx * tether.reach_m / d, hy + dy * tether.reach_m / d
+
+
 EVADE_STEP_S = 0.1
 """Sampling of :func:`evade`'s prediction (s): at a closing speed of 2 m/s a sample
 every 0.2 m, well inside the 0.15-0.2 m gaps kept."""
@@ -403,6 +431,7 @@ def _smallest_gap(
     accel_mps2: float,
     movers: tuple[Mover, ...],
     horizon_s: float,
+    tether: Tether | None = None,
 ) -> float:
     """The smallest predicted ``distance - distance_m`` (m) over twice the horizon
     (from the first sample on) with the robot standing for ``delay_s`` (turning in
@@ -410,7 +439,9 @@ def _smallest_gap(
     ``v0_mps``), and every mover going straight on. Sampled over the horizon, then
     the closest approach over one more horizon in closed form, both going on as they
     are at its end: an escape that only runs ahead of a faster walker (gaining time,
-    not room) is not clear."""
+    not room) is not clear. With a ``tether`` the robot is also dragged after the
+    handle wherever the leash would be past its reach (standing still next to a
+    walker's path is not standing still when the own user walks away)."""
     c = math.cos(heading_rad)
     s = math.sin(heading_rad)
     n = max(1, math.ceil(horizon_s / EVADE_STEP_S - 1e-9))
@@ -418,8 +449,7 @@ def _smallest_gap(
     for k in range(1, n + 1):
         t = horizon_s * k / n
         along = _travel_m(v0_mps, v_mps, accel_mps2, t - delay_s) if t > delay_s else 0.0
-        rx = pose.x_m + along * c
-        ry = pose.y_m + along * s
+        rx, ry = _tethered(pose.x_m + along * c, pose.y_m + along * s, tether, t)
         for m in movers:
             d = math.hypot(m.x_m + m.vx_mps * t - rx, m.y_m + m.vy_mps * t - ry) - m.distance_m
             gap = min(gap, d)
@@ -427,13 +457,18 @@ def _smallest_gap(
         _travel_m(v0_mps, v_mps, accel_mps2, horizon_s - delay_s) if horizon_s > delay_s else 0.0
     )
     speed = v_mps if horizon_s > delay_s + abs(v_mps - v0_mps) / max(accel_mps2, 1e-9) else 0.0
-    rx = pose.x_m + along * c
-    ry = pose.y_m + along * s
+    ux = pose.x_m + along * c
+    uy = pose.y_m + along * s
+    rx, ry = _tethered(ux, uy, tether, horizon_s)
+    vx = speed * c
+    vy = speed * s
+    if tether is not None and (rx != ux or ry != uy):
+        vx, vy = tether.vx_mps, tether.vy_mps  # dragged: it goes on with the hand
     for m in movers:
         px = m.x_m + m.vx_mps * horizon_s - rx
         py = m.y_m + m.vy_mps * horizon_s - ry
-        wx = m.vx_mps - speed * c
-        wy = m.vy_mps - speed * s
+        wx = m.vx_mps - vx
+        wy = m.vy_mps - vy
         w2 = wx * wx + wy * wy
         t = 0.0 if w2 < 1e-12 else min(horizon_s, max(0.0, -(px * wx + py * wy) / w2))
         gap = min(gap, math.hypot(px + wx * t, py + wy * t) - m.distance_m)
@@ -466,6 +501,7 @@ def evade(
     max_speed_mps: float,
     accel_mps2: float,
     wheel_separation_m: float,
+    tether: Tether | None = None,
 ) -> DriveCommand:
     """The last supervisor: keep the robot's body out of every user and robot it
     could meet within ``horizon_s``.
@@ -483,11 +519,16 @@ def evade(
     mostly getting sideways to them. Every robot runs this against the others
     at their tracked velocities, so two robots closing on each other both give
     way. Movers farther than they could close in the horizon are skipped (the
-    common case costs a distance per mover).
+    common case costs a distance per mover). ``tether`` (the leash's handle and
+    reach) adds the drag to every prediction: a robot the leash will pull after
+    its user is predicted where it is pulled to, so it gets out of the way of a
+    body on the hand's path instead of stopping and being dragged into it.
     """
     if horizon_s <= 0.0 or not movers:
         return command
     reach = max_speed_mps * horizon_s
+    if tether is not None:  # it may also be dragged at the hand's pace
+        reach += math.hypot(tether.vx_mps, tether.vy_mps) * horizon_s
     near = tuple(
         m
         for m in movers
@@ -498,7 +539,7 @@ def evade(
         return command
     yaw = pose.yaw_rad
     v_cmd = 0.5 * (command.left_mps + command.right_mps)
-    if _smallest_gap(pose, yaw, 0.0, speed_mps, v_cmd, accel_mps2, near, horizon_s) >= 0.0:
+    if _smallest_gap(pose, yaw, 0.0, speed_mps, v_cmd, accel_mps2, near, horizon_s, tether) >= 0.0:
         return command
     aligned = EVADE_ALIGNED_DEG * DEG
     omega_max = 2.0 * max_speed_mps / wheel_separation_m
@@ -521,7 +562,7 @@ def evade(
         turning = abs(turn) > aligned
         delay = turn_time_s(turn, wheel_separation_m, accel_mps2) if turning else 0.0
         v0 = 0.0 if turning else speed_mps
-        gap = _smallest_gap(pose, heading, delay, v0, v, accel_mps2, near, horizon_s)
+        gap = _smallest_gap(pose, heading, delay, v0, v, accel_mps2, near, horizon_s, tether)
         if gap > best_gap:
             best_gap = gap
             if turning:

@@ -535,6 +535,22 @@ class Params:
         "the headroom the drive needs to correct errors and to turn (a differential drive "
         "at full speed cannot turn).",
     )
+    companion_robot_gap_m: float = param(
+        0.15,
+        label="Dog held to robot (m)",
+        unit="m",
+        group="guidance",
+        lo=0.0,
+        hi=3.0,
+        step=0.05,
+        doc="The dog is never drawn farther than this from the tracked robot (frame P, "
+        "centre to centre): the robot is the dog's body, so a user who walks round the dog "
+        "they see walks round the robot, and a distract run starts from where the robot "
+        "is. 0.15 m: a walker keeps its centre 0.55 m from a dog's (0.25 m body plus "
+        "the 0.3 m dog), and a robot closer than 0.41 m to a user's centre touches them "
+        "(0.25 + 0.16 m), so the robot must be within 0.14 m of the dog drawn. 0 turns "
+        "it off (the dog runs on its own and the robot follows as it can).",
+    )
     dog_side: str = param(
         "centre",
         label="Dog side",
@@ -736,6 +752,15 @@ class Params:
         "whichever keeps the gaps open (controller/core/drive.py, evade). 1.5 s, as "
         "robot_walker_horizon_s: the ELEGOO needs about 1.1 s to turn and move 0.4 m "
         "aside; 0 turns it off.",
+    )
+    robot_evade_leash: bool = param(
+        True,
+        label="Evasion predicts the leash's drag",
+        group="robot",
+        doc="The drive's evasion predicts the robot dragged after the leash's handle "
+        "wherever the leash would be past its maximum stretch (the handle straight on at "
+        "the user's walking velocity), so a robot about to be pulled along its user's "
+        "path gets out of the way of a body on it instead of stopping there.",
     )
     drift_compensation: bool = param(
         True,

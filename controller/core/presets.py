@@ -21,6 +21,7 @@ GUIDANCE_PRESETS: dict[str, Mapping[str, object]] = {
         "guidance_trigger": SCHEMA["guidance_trigger"].default,
         "distract_goal_frame": SCHEMA["distract_goal_frame"].default,
         "companion_within_robot_limits": SCHEMA["companion_within_robot_limits"].default,
+        "companion_robot_gap_m": SCHEMA["companion_robot_gap_m"].default,
         "dog_side": SCHEMA["dog_side"].default,
         "tug_max_bearing_deg": SCHEMA["tug_max_bearing_deg"].default,
         "tug_max_rc_error_m": SCHEMA["tug_max_rc_error_m"].default,
@@ -37,6 +38,8 @@ GUIDANCE_PRESETS: dict[str, Mapping[str, object]] = {
         "distract_goal_frame": "V",
         # The dog runs at its own pace; the robot follows as it can.
         "companion_within_robot_limits": False,
+        # ... and is drawn wherever it runs, however far from the robot.
+        "companion_robot_gap_m": 0.0,
         "dog_side": "fixed",
         "tug_max_bearing_deg": 180.0,
         "tug_max_rc_error_m": SCHEMA["tug_max_rc_error_m"].hi,

@@ -183,7 +183,9 @@ class ObjectInput(NamedTuple):
     wall); ``distance_to_boundary_m`` the user's signed distance in P;
     ``reset_ended``: a reset ended this tick; ``user_velocity_mps`` the user's
     filtered walking velocity (frame P, :mod:`controller.core.trigger`);
-    ``wheel_separation_m`` the robot's effective track (its turn-rate limit).
+    ``wheel_separation_m`` the robot's effective track (its turn-rate limit);
+    ``robot_xy`` the robot's fresh tracked position (m, frame P; ``None``:
+    untracked, stale or no robot), where a leashed object's body is.
     """
 
     params: "Params"
@@ -202,6 +204,7 @@ class ObjectInput(NamedTuple):
     reset_ended: bool = False
     user_velocity_mps: tuple[float, float] = (0.0, 0.0)
     wheel_separation_m: float = 0.19
+    robot_xy: tuple[float, float] | None = None
 
 
 class ObjectUpdate(NamedTuple):

@@ -56,13 +56,14 @@ from controller.core.drive import (
     DriveCommand,
     DriveState,
     Mover,
+    Tether,
     evade,
     keep_clear,
     keep_inside,
 )
 from controller.core.events import EV_BIP, EV_ERROR, EV_RESET_END, EV_RESET_START, Event
 from controller.core.frames import Pose2, Transform2, wrap_angle
-from controller.core.leash import SLACK, LeashForce, leash_force
+from controller.core.leash import SLACK, LeashForce, leash_force, max_stretch_m
 from controller.core.params import Params
 from controller.core.proxy import keep_apart, leash_reach_m, robot_target
 from controller.core.redirection import INJECT_NONE
@@ -488,6 +489,9 @@ def step(
             and math.hypot(x - previous.x_m, y - previous.y_m) > FOLLOW_MOVE_MPS * dt_s
         )
         obj = stages.object_of_interest
+        robot = inputs.robot
+        if robot is not None and not (inputs.robot_ok and _finite_pose(robot)):
+            robot = None
         update = obj.update(
             ObjectInput(
                 params,
@@ -506,6 +510,7 @@ def step(
                 state.reset is not None and reset is None,
                 (trigger.vx_mps, trigger.vy_mps),
                 state.world.wheel_separation_m,
+                None if robot is None else robot.xy,
             ),
             dog,
         )
@@ -517,9 +522,6 @@ def step(
         if hand is None or not _finite_pose(hand):
             hand = user
         leashed = obj.leashed
-        robot = inputs.robot
-        if robot is not None and not (inputs.robot_ok and _finite_pose(robot)):
-            robot = None
         rc_now = math.nan
         if robot is not None:
             sx, sy = T.apply_inverse(dog.x_m, dog.y_m)
@@ -600,6 +602,19 @@ def step(
                 params.robot_max_speed_mps,
                 params.robot_max_accel_mps2,
                 separation,
+                Tether(
+                    hand.x_m,
+                    hand.y_m,
+                    trigger.vx_mps,
+                    trigger.vy_mps,
+                    max_stretch_m(
+                        params.leash_slack_m,
+                        params.leash_stiffness_n_per_m,
+                        params.leash_max_tension_n,
+                    ),
+                )
+                if leashed and params.robot_evade_leash
+                else None,
             )
             if evaded is not command:
                 command = evaded

@@ -5,7 +5,7 @@ import math
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.core.drive import STOP, DriveCommand, Mover, evade
+from controller.core.drive import STOP, DriveCommand, Mover, Tether, evade
 from controller.core.frames import Pose2
 
 V_MAX = 0.5
@@ -113,3 +113,43 @@ def test_two_robots_closing_on_each_other_both_give_way() -> None:
             me[1] += v * math.sin(me[2]) * DT
         closest = min(closest, math.hypot(a[0] - b[0], a[1] - b[1]))
     assert closest > 2 * 0.16
+
+
+def dragged_run(aware: bool, seconds: float = 4.0) -> float:
+    """The own user (their leash's handle, 1.75 m to the robot's left) walks off along
+    +x at 1.2 m/s with the leash at its maximum stretch, and another user stands where
+    the leash will drag the robot: the closest centre distance to that user, with the
+    leash dragging the robot after the handle, and ``evade`` told of the leash or not."""
+    reach = 1.75  # 1 m slack + 15 N / 20 N/m
+    x, y, yaw = 0.0, 0.0, 0.0
+    hx, hy, hvx = 0.0, reach, 1.2
+    other = Mover(1.5, 1.2, 0.0, 0.0, TOUCH)
+    left = right = 0.0
+    closest = math.inf
+    for _ in range(round(seconds / DT)):
+        tether = Tether(hx, hy, hvx, 0.0, reach) if aware else None
+        out = evade(
+            STOP, Pose2(x, y, yaw), 0.5 * (left + right), (other,), 1.5, V_MAX, ACCEL, TRACK, tether
+        )
+        step = WHEEL_ACCEL * DT
+        left += max(-step, min(step, out.left_mps - left))
+        right += max(-step, min(step, out.right_mps - right))
+        v = 0.5 * (left + right)
+        yaw += (right - left) / TRACK * DT
+        x += v * math.cos(yaw) * DT
+        y += v * math.sin(yaw) * DT
+        hx += hvx * DT
+        d = math.hypot(x - hx, y - hy)
+        if d > reach:  # the leash drags the robot after the handle
+            x = hx + (x - hx) * reach / d
+            y = hy + (y - hy) * reach / d
+        closest = min(closest, math.hypot(x - other.x_m, y - other.y_m))
+    return closest
+
+
+def test_a_robot_the_leash_drags_gets_off_the_hands_path() -> None:
+    # Told of the leash, the robot drives off the curve it is dragged along (1 cm of
+    # slack for the 90 Hz steps); not told, it stands (nobody comes at it) and is
+    # dragged into the user.
+    assert dragged_run(aware=False) < TOUCH - 0.3
+    assert dragged_run(aware=True) > TOUCH - 0.01

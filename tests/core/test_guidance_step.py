@@ -105,8 +105,11 @@ def test_distract_goal_after_a_freeze_turn_reset(params, ahead):
 
 def test_r_star_moves_only_as_the_robot_can():
     # S2C turning T_VP every tick, resets, guidance: r* = T_VP^-1 dog_V never moves faster,
-    # accelerates harder or turns faster than the robot's limits allow.
-    p = PREDICTIVE
+    # accelerates harder or turns faster than the robot's limits allow. The pace alone: held
+    # to the robot (companion_robot_gap_m), r* also moves with the robot itself, which the
+    # drift compensation may drive slightly above the nominal limit
+    # (test_the_dog_is_held_where_the_robot_is).
+    p = PREDICTIVE.updated({"companion_robot_gap_m": 0.0})
     outs = run(p, 0.3, 20.0)
     stars = [out.r_star_xy for _, out in outs]
     speeds = [math.dist(a, b) / DT for a, b in itertools.pairwise(stars)]
@@ -150,17 +153,72 @@ def test_tug_goal_never_behind_a_walking_user():
 def test_no_tug_while_the_robot_is_far_from_r_star():
     # No robot motion at all (commands ignored, robot parked far away): the goal stays
     # within the leash's slack of the hand, so the robot is never asked to pull.
-    p = PREDICTIVE
+    # The dog not held to the robot (companion_robot_gap_m 0), or r* would never be far.
+    p = PREDICTIVE.updated({"companion_robot_gap_m": 0.0})
     state = initial_state(World(ROOM, OpenCity()))
     robot = Pose2(-1.8, -1.8, 0.0)
+    far = 0
     t = 0.0
     for i in range(200):
         t += DT
         user = Pose2(-1.0 + 1.2 * DT * i, 0.5, 0.0)
         state, out = step(state, Inputs(t, user, True, False, user, robot), p, DT)
         if out.rc_error_m > p.tug_max_rc_error_m + 0.3:
+            far += 1
             hx, hy = user.xy
             assert math.dist(out.robot_goal_xy, (hx, hy)) <= p.leash_slack_m + 1e-6
+    assert far > 100
+
+
+@pytest.mark.parametrize("params", [PREDICTIVE, PAPER.updated({"companion_robot_gap_m": 0.3})])
+def test_the_dog_is_held_where_the_robot_is(params):
+    # A robot parked in a corner (commands ignored) while the user walks, resets and is
+    # guided: the dog drawn is never farther than companion_robot_gap_m from the robot's
+    # body (r* = T_VP^-1 dog_V, frame P), paced in P or moving in V (the paper's); let go
+    # (0, the paper preset's), it runs off as before.
+    gap = params.companion_robot_gap_m
+    assert gap > 0.0
+    assert PAPER.companion_robot_gap_m == 0.0
+    robot = Pose2(-1.5, -1.5, 0.0)
+    for held, p in ((True, params), (False, params.updated({"companion_robot_gap_m": 0.0}))):
+        state = initial_state(World(ROOM, OpenCity()), Transform2(0.4, 5.0, -3.0))
+        t = 0.0
+        farthest = 0.0
+        yaw = 0.3
+        x = y = 0.0
+        out = None
+        for _ in range(int(12.0 / DT)):
+            t += DT
+            if out is not None and out.reset is not None:
+                error = wrap_angle(out.reset.target_yaw_rad - yaw)
+                yaw = wrap_angle(yaw + math.copysign(min(abs(error), math.pi / 2 * DT), error))
+            else:
+                x += 1.2 * DT * math.cos(yaw)
+                y += 1.2 * DT * math.sin(yaw)
+            user = Pose2(x, y, yaw)
+            state, out = step(state, Inputs(t, user, True, False, user, robot), p, DT)
+            farthest = max(farthest, math.dist(out.r_star_xy, robot.xy))
+        if held:
+            assert farthest <= gap + 1e-9
+        else:
+            assert farthest > 1.0
+
+
+def test_the_held_dog_does_not_hold_the_robot_back():
+    # The robot is the dog's body, not its anchor: a robot that executes its commands
+    # covers the same ground after a walker and its guidance with the dog held to it as
+    # with the dog let go (its goal, r* within the gap, still leads it).
+    p = PREDICTIVE.updated({"redirector": "none"})
+    moved = []
+    for gap in (0.0, p.companion_robot_gap_m):
+        state, out = run(p.updated({"companion_robot_gap_m": gap}), 0.0, 4.0, start=(-1.5, -1.0))[
+            -1
+        ]
+        moved.append(math.dist(state.robot_P.xy, (-1.5 + 0.9, -1.0 + 0.3)))
+        if gap > 0.0:
+            assert math.dist(out.r_star_xy, state.robot_P.xy) <= gap + 0.05
+    assert moved[0] > 0.8
+    assert moved[1] == pytest.approx(moved[0], abs=0.1)
 
 
 def test_redirection_is_stronger_only_while_the_dog_distracts():
