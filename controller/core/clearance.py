@@ -39,7 +39,7 @@ Everything here is pure, in frame P.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Final
 
 from controller.core.room import Room
 
@@ -60,34 +60,76 @@ speed in an HMD (1.39 m/s x 0.9, docs/participant-model.md). A walker who is slo
 now (starting off after a reset) reaches it within about a second."""
 
 
-class Walker(NamedTuple):
+class Walker:
     """A user as this stage sees them: tracked position (m) and the velocity their
-    corridor is swept at (m/s, :func:`corridor_velocity`), frame P."""
+    corridor is swept at (m/s, :func:`corridor_velocity`), frame P.
 
-    x_m: float
-    y_m: float
-    vx_mps: float
-    vy_mps: float
+    A native value class, not a ``NamedTuple``: built every tick for every user,
+    and a compiled ``NamedTuple`` is still built by Python code (its generated
+    ``__new__``), about ten times the cost of a compiled class
+    (docs/architecture.md, "Compiled core"). Immutable: ``Final`` attributes
+    (mypy rejects an assignment; compiled, so does the class)."""
+
+    __slots__ = ("vx_mps", "vy_mps", "x_m", "y_m")
+    x_m: Final[float]
+    y_m: Final[float]
+    vx_mps: Final[float]
+    vy_mps: Final[float]
+
+    def __init__(self, x_m: float, y_m: float, vx_mps: float, vy_mps: float) -> None:
+        self.x_m = x_m
+        self.y_m = y_m
+        self.vx_mps = vx_mps
+        self.vy_mps = vy_mps
+
+    def __repr__(self) -> str:
+        return f"Walker({self.x_m!r}, {self.y_m!r}, {self.vx_mps!r}, {self.vy_mps!r})"
 
 
-class Corridor(NamedTuple):
+class Corridor:
     """The corridors' shape: half width (m: a user's body radius, the robot's and the
     gap), the time they look ahead (s) and the speed below which a walker has no
-    corridor, only a body (m/s)."""
+    corridor, only a body (m/s). A native value class like :class:`Walker`."""
 
-    half_width_m: float
-    horizon_s: float
-    min_speed_mps: float
+    __slots__ = ("half_width_m", "horizon_s", "min_speed_mps")
+    half_width_m: Final[float]
+    horizon_s: Final[float]
+    min_speed_mps: Final[float]
+
+    def __init__(self, half_width_m: float, horizon_s: float, min_speed_mps: float) -> None:
+        self.half_width_m = half_width_m
+        self.horizon_s = horizon_s
+        self.min_speed_mps = min_speed_mps
+
+    def __repr__(self) -> str:
+        return f"Corridor({self.half_width_m!r}, {self.horizon_s!r}, {self.min_speed_mps!r})"
 
 
-class GoalLimits(NamedTuple):
+class GoalLimits:
     """Where a moved goal may go: inside ``room`` by ``margin_m`` and, for a leashed
-    robot, within ``reach_m`` of the hand at ``hand_xy`` (``None``: no leash)."""
+    robot, within ``reach_m`` of the hand at ``hand_xy`` (``None``: no leash). A
+    native value class like :class:`Walker`."""
 
-    room: Room
-    margin_m: float
-    hand_xy: tuple[float, float] | None = None
-    reach_m: float = math.inf
+    __slots__ = ("hand_xy", "margin_m", "reach_m", "room")
+    room: Final[Room]
+    margin_m: Final[float]
+    hand_xy: Final[tuple[float, float] | None]
+    reach_m: Final[float]
+
+    def __init__(
+        self,
+        room: Room,
+        margin_m: float,
+        hand_xy: tuple[float, float] | None = None,
+        reach_m: float = math.inf,
+    ) -> None:
+        self.room = room
+        self.margin_m = margin_m
+        self.hand_xy = hand_xy
+        self.reach_m = reach_m
+
+    def __repr__(self) -> str:
+        return f"GoalLimits({self.room!r}, {self.margin_m!r}, {self.hand_xy!r}, {self.reach_m!r})"
 
 
 SIDE_LOOKAHEAD_S = 0.5

@@ -19,7 +19,7 @@ distance from the robot to the unclamped ``r*``.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Final
 
 from controller.core.frames import Transform2
 from controller.core.params import Params
@@ -30,11 +30,22 @@ __all__ = ["ProxyTarget", "keep_apart", "leash_reach_m", "robot_target", "within
 DEG = math.pi / 180.0
 
 
-class ProxyTarget(NamedTuple):
-    """``r_star_xy``: the co-located point; ``goal_xy``: where the robot drives (frame P)."""
+class ProxyTarget:
+    """``r_star_xy``: the co-located point; ``goal_xy``: where the robot drives (frame P).
 
-    r_star_xy: tuple[float, float]
-    goal_xy: tuple[float, float]
+    A native value class, not a ``NamedTuple``, for the per-tick cost
+    (:class:`controller.core.clearance.Walker` says why); immutable (``Final``)."""
+
+    __slots__ = ("goal_xy", "r_star_xy")
+    r_star_xy: Final[tuple[float, float]]
+    goal_xy: Final[tuple[float, float]]
+
+    def __init__(self, r_star_xy: tuple[float, float], goal_xy: tuple[float, float]) -> None:
+        self.r_star_xy = r_star_xy
+        self.goal_xy = goal_xy
+
+    def __repr__(self) -> str:
+        return f"ProxyTarget({self.r_star_xy!r}, {self.goal_xy!r})"
 
 
 def robot_target(

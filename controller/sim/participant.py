@@ -67,7 +67,7 @@ import random
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Final
 
 from controller.core.frames import Pose2, Transform2, wrap_angle
 from controller.core.resets import ResetState
@@ -275,13 +275,26 @@ def draw_model(
     return ParticipantModel(**drawn)
 
 
-class DogPercept(NamedTuple):
-    """The dog as the renderer shows it: pose in V, speed (m/s) and mode."""
+class DogPercept:
+    """The dog as the renderer shows it: pose in V, speed (m/s) and mode.
 
-    x_m: float
-    y_m: float
-    speed_mps: float
-    mode: str
+    A native value class, not a ``NamedTuple``, for the per-tick cost
+    (:class:`controller.core.clearance.Walker` says why); immutable (``Final``)."""
+
+    __slots__ = ("mode", "speed_mps", "x_m", "y_m")
+    x_m: Final[float]
+    y_m: Final[float]
+    speed_mps: Final[float]
+    mode: Final[str]
+
+    def __init__(self, x_m: float, y_m: float, speed_mps: float, mode: str) -> None:
+        self.x_m = x_m
+        self.y_m = y_m
+        self.speed_mps = speed_mps
+        self.mode = mode
+
+    def __repr__(self) -> str:
+        return f"DogPercept({self.x_m!r}, {self.y_m!r}, {self.speed_mps!r}, {self.mode!r})"
 
 
 def near_collision_distance_m(

@@ -100,7 +100,8 @@ def test_led_from_ahead_the_walker_matches_the_leader_pace() -> None:
     p = walker(m)
     dog = DogPercept(2.0, 0.0, 0.5, "follow")
     for _ in range(round(4.0 / DT)):
-        p.update(DT, Transform2.identity(), None, (3.0, 0.0), dog._replace(x_m=p.x_m + 2.0))
+        ahead = DogPercept(p.x_m + 2.0, dog.y_m, dog.speed_mps, dog.mode)
+        p.update(DT, Transform2.identity(), None, (3.0, 0.0), ahead)
     assert p.speed_mps == pytest.approx(0.5, abs=0.05)
 
 
