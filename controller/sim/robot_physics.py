@@ -21,8 +21,9 @@ Model (per wheel, then a unicycle):
 yaw) to what a motion-capture system would report.
 
 Everything is scalar :mod:`math` on floats and a :class:`typing.NamedTuple`
-state: the simulator runs ~500x real time at 90 Hz, so a step has a budget of
-a few microseconds (``ahg bench`` measures it; no timed asserts in tests).
+state: the simulator aims at 500x real time at 90 Hz (``ahg bench core``
+measured about 150x with the whole haptics pipeline, README "Benchmarks"), so a
+step has a budget of a few microseconds (no timed asserts in tests).
 Deterministic for a given :class:`random.Random`.
 """
 
