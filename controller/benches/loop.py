@@ -23,7 +23,11 @@ Figures per phase:
   process (its whole tree) or, with ``--legacy``, every thread of this
   process but the loop's;
 - ``tick_ms_p99``: the tick itself (sample, step, robot command, snapshot);
-  ``after_ms_p99``: the work after it (sinks, garbage collection).
+  ``after_ms_p99``: the work after it (sinks, garbage collection);
+- ``cpu_steal_pct``: CPU time the hypervisor withheld from this (virtual)
+  machine during the phase, in % of one CPU (``/proc/stat``; absent where
+  there is no such figure): late ticks while it is high are the host's, not
+  the loop's.
 
 The loop runs as ``ahg demo`` runs it: its thread under ``SCHED_FIFO`` where
 permitted (``--realtime-priority``, 0: normally scheduled) and a 0.5 ms GIL
@@ -175,6 +179,29 @@ class _Mark:
     threads: dict[int, float]
     browsers_s: float = 0.0
     console_s: float = 0.0
+    steal_s: float = math.nan
+
+
+def steal_s(proc_stat: str) -> float:
+    """CPU seconds stolen from this machine by its hypervisor, all CPUs together: the
+    ``steal`` column (the 8th value) of ``/proc/stat``'s ``cpu`` line; nan when absent.
+
+    On a virtual machine a vCPU that wants to run but is not given a host CPU counts
+    here; neither ``SCHED_FIFO`` nor ``nice`` inside the guest can win that time back,
+    so a phase with steal explains late ticks that the loop itself did not cause."""
+    for line in proc_stat.splitlines():
+        fields = line.split()
+        if fields and fields[0] == "cpu":
+            return int(fields[8]) / CLK_TCK if len(fields) > 8 else math.nan
+    return math.nan
+
+
+def _read_steal_s() -> float:
+    try:
+        with open("/proc/stat") as f:
+            return steal_s(f.read())
+    except OSError:
+        return math.nan
 
 
 class _Phase:
@@ -202,11 +229,12 @@ class _Phase:
         cpu = await asyncio.to_thread(self._cpu)
         return _Mark(time.monotonic(), self.stats.ticks, self.stats.overruns, *cpu)
 
-    def _cpu(self) -> tuple[dict[int, float], float, float]:
+    def _cpu(self) -> tuple[dict[int, float], float, float, float]:
         return (
             _thread_cpu_s(),
             _tree_cpu_s(self.browsers_pid) if self.browsers_pid else 0.0,
             _tree_cpu_s(self.console_pid) if self.console_pid else 0.0,
+            _read_steal_s(),
         )
 
     async def finish(self) -> dict[str, Any]:
@@ -245,6 +273,9 @@ class _Phase:
             "controller_other_threads_cpu_pct": round(100.0 * others / wall, 2),
             "seconds": round(wall, 1),
         }
+        stolen = end.steal_s - self.start.steal_s
+        if math.isfinite(stolen):  # % of one CPU, as the other CPU figures
+            result["cpu_steal_pct"] = round(100.0 * stolen / wall, 2)
         if self.browsers_pid:
             result["browsers_cpu_pct"] = round(
                 100.0 * (end.browsers_s - self.start.browsers_s) / wall, 1
