@@ -48,10 +48,15 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
         ),
     )
     dist = base / "dist"
+    # A pure build (AHG_PURE=1): this checks what the wheel carries and that it runs from
+    # anywhere. Compiling it again took 208 s of a loaded CI run; the compiled core is
+    # built by the same setup.py for the editable install the suite runs on, and
+    # tests/core/test_compiled.py checks it there.
     subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(source), "-w", str(dist)],
         check=True,
         timeout=600,
+        env=dict(os.environ, AHG_PURE="1"),
     )
     (wheel,) = dist.glob("*.whl")
     target = base / "site"

@@ -5,9 +5,9 @@
 // go of the thread: up to a whole frame in a headset's browser or in headless Chromium,
 // which made every round trip a frame long and the offset wrong by half of it. This
 // worker has a thread of its own and a connection of its own (/clock, which answers only
-// sync), so its round trips are the network's. It posts each kept round trip to the
-// page as {c, s, t1} (sent, the controller's time, received; seconds, Unix), which the
-// page weighs against its own.
+// sync), so its round trips are the network's. It posts each round trip to the page as
+// {c, s, t1} (sent, the controller's time, received; seconds, Unix), which the page
+// weighs against its own.
 const nowS = () => (performance.timeOrigin + performance.now()) / 1000;
 
 const BURST = 8; // syncs per burst, BURST_GAP_MS apart (the shortest of them wins)
@@ -26,13 +26,13 @@ function connect() {
     const t1 = nowS();
     const msg = JSON.parse(ev.data);
     if (msg.type !== "sync") return;
+    // Every reply goes to the page, which keeps the smallest round trip (and one up to
+    // 1.5x it) of its own and the worker's; this worker keeps the smallest only to pace
+    // its bursts. (Filtering here too dropped every reply of a loaded machine after one
+    // quick round trip, so the page heard from the worker once in several bursts.)
     const rtt = t1 - msg.c;
-    // The smallest round trip wins; one up to 1.5x it is taken too (a clock that drifts
-    // must still be followed), as the page's own rule.
-    if (bestRtt === null || rtt <= bestRtt * 1.5) {
-      bestRtt = bestRtt === null ? rtt : Math.min(bestRtt, rtt);
-      postMessage({ c: msg.c, s: msg.s, t1 });
-    }
+    bestRtt = bestRtt === null ? rtt : Math.min(bestRtt, rtt);
+    postMessage({ c: msg.c, s: msg.s, t1 });
   };
   ws.onclose = () => {
     clearTimeout(timer);
