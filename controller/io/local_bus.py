@@ -49,7 +49,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
-from controller.io.bus import BusHealth, BusHooks, BusMessage, Handler, Subscriptions
+from controller.io.bus import (
+    BusHealth,
+    BusHooks,
+    BusMessage,
+    Handler,
+    Subscriptions,
+    ThreadSafeWake,
+)
 from controller.io.payloads import topic_matches
 
 __all__ = [
@@ -448,9 +455,7 @@ class LocalBusClient:
         self._subs = Subscriptions(log)
         self._hooks = BusHooks(log)
         self._outbox = _Outbox()
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._loop_thread: int | None = None
-        self._wake: asyncio.Event | None = None
+        self._wake: ThreadSafeWake | None = None
         self._connected = False
         self._connects = 0
         self._published = 0
@@ -473,14 +478,8 @@ class LocalBusClient:
         self._kick()
 
     def _kick(self) -> None:
-        wake, loop = self._wake, self._loop
-        if wake is None or loop is None:
-            return
-        if threading.get_ident() == self._loop_thread:
+        if (wake := self._wake) is not None:
             wake.set()
-        else:
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(wake.set)
 
     def subscribe(self, pattern: str, handler: Handler, *, qos: int = 0) -> None:
         """Register before :meth:`run` (or at any time: sent on the next connection)."""
@@ -512,9 +511,8 @@ class LocalBusClient:
         )
 
     async def run(self, stop: asyncio.Event) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._loop_thread = threading.get_ident()
-        self._wake = asyncio.Event()
+        self._wake = ThreadSafeWake()
+        self._wake.bind(asyncio.get_running_loop())
         backoff = self.backoff_s
         try:
             while not stop.is_set():
@@ -543,8 +541,8 @@ class LocalBusClient:
         self._connected = True
         self._connects += 1
         self._last_error = ""
-        wake = self._wake
-        assert wake is not None
+        assert self._wake is not None
+        wake = self._wake.event
         try:
             for pattern, _qos in self._subs.patterns():
                 writer.write(encode_frame(KIND_SUBSCRIBE, pattern))

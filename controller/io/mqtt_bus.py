@@ -38,7 +38,14 @@ import aiomqtt
 from paho.mqtt.subscribeoptions import SubscribeOptions
 
 from controller.core.errors import InputError
-from controller.io.bus import BusHealth, BusHooks, BusMessage, Handler, Subscriptions
+from controller.io.bus import (
+    BusHealth,
+    BusHooks,
+    BusMessage,
+    Handler,
+    Subscriptions,
+    ThreadSafeWake,
+)
 
 __all__ = ["BrokerConfig", "MqttBus"]
 
@@ -198,9 +205,7 @@ class MqttBus:
         self._pending = _Pending(queue_len)
         self._subs = Subscriptions(log)
         self._hooks = BusHooks(log, "MQTT hook")
-        self._wake: asyncio.Event | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._loop_thread: int | None = None
+        self._wake: ThreadSafeWake | None = None
         self._connected = False
         self._connects = 0
         self._published = 0
@@ -224,14 +229,9 @@ class MqttBus:
         self._kick()
 
     def _kick(self) -> None:
-        wake = self._wake
-        if wake is None or wake.is_set():
-            return
-        if threading.get_ident() == self._loop_thread:
+        # Already set: the writer has not cleared it yet, and it drains after clearing.
+        if (wake := self._wake) is not None and not wake.event.is_set():
             wake.set()
-        elif self._loop is not None:
-            with contextlib.suppress(RuntimeError):  # loop closed: nothing to wake
-                self._loop.call_soon_threadsafe(wake.set)
 
     def subscribe(self, pattern: str, handler: Handler, *, qos: int = 0) -> None:
         """Register before :meth:`run`, or at any time: it takes effect on the next connect."""
@@ -287,9 +287,8 @@ class MqttBus:
 
     async def run(self, stop: asyncio.Event) -> None:
         """Keep one client connected until ``stop`` is set; reconnect with capped backoff."""
-        self._loop = asyncio.get_running_loop()
-        self._loop_thread = threading.get_ident()
-        self._wake = asyncio.Event()
+        self._wake = ThreadSafeWake()
+        self._wake.bind(asyncio.get_running_loop())
         if len(self._pending):
             self._wake.set()
         client = self._client()
@@ -348,9 +347,8 @@ class MqttBus:
                 # aiomqtt, can swallow a cancel that races a completed publish).
                 self._hooks.run(self._hooks.stop)
                 self._closing = True
-                wake = self._wake
-                assert wake is not None
-                wake.set()
+                assert self._wake is not None
+                self._wake.set()
                 # The last words are QoS 1 (the retained offline status): up to 5 s for
                 # their PUBACK, which a loaded machine can take well over 1 s to see.
                 done, _ = await asyncio.wait({writer}, timeout=SHUTDOWN_FLUSH_S)
@@ -375,8 +373,8 @@ class MqttBus:
             self._handler_errors += self._subs.dispatch(msg)
 
     async def _writer(self, client: aiomqtt.Client) -> None:
-        wake = self._wake
-        assert wake is not None
+        assert self._wake is not None
+        wake = self._wake.event
         while not self._closing:
             await wake.wait()
             wake.clear()
