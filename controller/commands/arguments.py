@@ -27,6 +27,8 @@ __all__ = [
     "MAX_PORT",
     "Parser",
     "add_realtime_option",
+    "add_render_hz_option",
+    "add_seconds_option",
     "apply_realtime_option",
     "finite_float",
     "float_in",
@@ -134,6 +136,26 @@ def float_in(low: float, high: float, *, low_open: bool = False) -> Callable[[st
 
 render_hz = float_in(0.0, 30.0, low_open=True)
 """A console frame rate in Hz: > 0 and at most 30 (``console.app.MAX_RENDER_HZ``)."""
+
+
+def add_render_hz_option(parser: argparse.ArgumentParser) -> None:
+    """``--render-hz``: the console's frame rate (default 20 Hz), checked by :data:`render_hz`."""
+    parser.add_argument(
+        "--render-hz",
+        type=render_hz,
+        default=20.0,
+        help="console frame rate (default 20, at most 30)",
+    )
+
+
+def add_seconds_option(parser: argparse.ArgumentParser, *, until: str = "Ctrl-C") -> None:
+    """``--seconds``: exit after this long (default: run until ``until``)."""
+    parser.add_argument(
+        "--seconds",
+        type=positive_float,
+        default=None,
+        help=f"exit after this many seconds (default: run until {until})",
+    )
 
 
 def realtime_priority(text: str) -> int:

@@ -23,6 +23,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
+from controller.commands.arguments import (
+    add_render_hz_option,
+    port,
+    positive_float,
+)
 from controller.commands.mqtt_options import broker_options
 from controller.core.errors import InputError
 
@@ -61,12 +66,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser.add_argument("--key-file", default=None, help="client key (TLS)")
     parser.add_argument("--tls-insecure", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--host", default="127.0.0.1", help="interface to serve on")
-    parser.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: free)")
-    parser.add_argument("--render-hz", type=float, default=20.0, help="frame rate (<= 30)")
+    parser.add_argument("--port", type=port, default=8080, help="port (default 8080; 0: free)")
+    add_render_hz_option(parser)
     parser.add_argument("--city", default=None, metavar="PATH", help="the city to draw")
     parser.add_argument(
         "--wait-s",
-        type=float,
+        type=positive_float,
         default=30.0,
         help="how long to wait for the controller (default 30 s)",
     )
@@ -79,8 +84,6 @@ def run(args: argparse.Namespace) -> int:
     from console.process import run_console
     from controller.io.bus import Bus
 
-    if not 0.0 < args.render_hz <= 30.0:
-        raise InputError(f"--render-hz must be in (0, 30], got {args.render_hz:g}")
     bus: Bus
     if args.mqtt is not None:
         if not args.mqtt_room:

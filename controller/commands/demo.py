@@ -38,10 +38,10 @@ from typing import TYPE_CHECKING
 
 from controller.commands.arguments import (
     add_realtime_option,
+    add_render_hz_option,
+    add_seconds_option,
     apply_realtime_option,
     port,
-    positive_float,
-    render_hz,
 )
 from controller.commands.foxglove_options import (
     add_foxglove_options,
@@ -80,18 +80,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         action="store_true",
         help="do not start a first session; start it from the console",
     )
-    parser.add_argument(
-        "--render-hz",
-        type=render_hz,
-        default=20.0,
-        help="console frame rate (default 20, at most 30)",
-    )
-    parser.add_argument(
-        "--seconds",
-        type=positive_float,
-        default=None,
-        help="exit after this many seconds (default: run until Ctrl-C)",
-    )
+    add_render_hz_option(parser)
+    add_seconds_option(parser)
     parser.add_argument(
         "--record",
         metavar="DIR",

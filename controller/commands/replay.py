@@ -19,7 +19,7 @@ import signal
 import sys
 import threading
 
-from controller.commands.arguments import port, positive_float, render_hz
+from controller.commands.arguments import add_render_hz_option, add_seconds_option, port
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -49,18 +49,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         action="store_true",
         help="replay only FILE, not the other users' files of its shared-room session",
     )
-    parser.add_argument(
-        "--render-hz",
-        type=render_hz,
-        default=20.0,
-        help="console frame rate (default 20, at most 30)",
-    )
-    parser.add_argument(
-        "--seconds",
-        type=positive_float,
-        default=None,
-        help="exit after this many seconds (default: run until Ctrl-C)",
-    )
+    add_render_hz_option(parser)
+    add_seconds_option(parser)
     parser.set_defaults(func=run)
 
 

@@ -16,7 +16,13 @@ import threading
 import time
 from typing import Any
 
-from controller.commands.arguments import nonneg_float, port, positive_float, positive_int, seed
+from controller.commands.arguments import (
+    add_seconds_option,
+    nonneg_float,
+    port,
+    positive_int,
+    seed,
+)
 from controller.core.errors import InputError
 from controller.sim.robot_emulator import RobotEmulator
 
@@ -51,12 +57,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=0.0,
         help="print the robot's pose as JSON lines at this rate (default off)",
     )
-    parser.add_argument(
-        "--seconds",
-        type=positive_float,
-        default=None,
-        help="exit after this many seconds (default: run until interrupted)",
-    )
+    add_seconds_option(parser, until="interrupted")
     parser.set_defaults(func=run)
 
 
