@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from controller.core.events import EV_DOG_MODE, EV_GUIDANCE, Event
-from controller.core.frames import Pose2, Transform2, wrap_angle
+from controller.core.frames import Pose2, Transform2, within_disc, wrap_angle
 from controller.core.params import Params
 from controller.core.stages import ObjectInput, ObjectState, ObjectUpdate
 
@@ -281,13 +281,9 @@ def held_to(
     point_xy: tuple[float, float], anchor_xy: tuple[float, float], gap_m: float
 ) -> tuple[float, float]:
     """``point_xy`` moved straight toward ``anchor_xy`` until it is at most ``gap_m``
-    from it (unchanged when already that near; m, any one frame)."""
-    dx = point_xy[0] - anchor_xy[0]
-    dy = point_xy[1] - anchor_xy[1]
-    d = math.hypot(dx, dy)
-    if d <= gap_m:
-        return point_xy
-    return (anchor_xy[0] + dx * gap_m / d, anchor_xy[1] + dy * gap_m / d)
+    from it (unchanged when already that near; m, any one frame):
+    :func:`~controller.core.frames.within_disc`."""
+    return within_disc(point_xy[0], point_xy[1], anchor_xy[0], anchor_xy[1], gap_m)
 
 
 class DogMemory(NamedTuple):

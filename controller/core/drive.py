@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from controller.core.frames import Pose2, wrap_angle
+from controller.core.frames import Pose2, within_disc, wrap_angle
 from controller.core.params import Params
 
 __all__ = [
@@ -396,12 +396,7 @@ def _tethered(rx: float, ry: float, tether: Tether | None, t_s: float) -> tuple[
         return rx, ry
     hx = tether.x_m + tether.vx_mps * t_s
     hy = tether.y_m + tether.vy_mps * t_s
-    dx = rx - hx
-    dy = ry - hy
-    d = math.hypot(dx, dy)
-    if d <= tether.reach_m:
-        return rx, ry
-    return hx + dx * tether.reach_m / d, hy + dy * tether.reach_m / d
+    return within_disc(rx, ry, hx, hy, tether.reach_m)
 
 
 EVADE_STEP_S = 0.1

@@ -20,6 +20,7 @@ from typing import NamedTuple
 __all__ = [
     "Pose2",
     "Transform2",
+    "within_disc",
     "wrap_angle",
     "wxyz_from_yaw",
     "yaw_from_wxyz",
@@ -31,6 +32,23 @@ TAU = 2.0 * math.pi
 def wrap_angle(angle_rad: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return (angle_rad + math.pi) % TAU - math.pi
+
+
+def within_disc(
+    x_m: float, y_m: float, centre_x_m: float, centre_y_m: float, radius_m: float
+) -> tuple[float, float]:
+    """The point ``(x_m, y_m)`` moved straight toward the disc's centre until it is at
+    most ``radius_m`` from it (unchanged when already inside; m, any one frame).
+
+    The one clamp behind :func:`controller.core.companion.held_to` (the dog held
+    within the leash of the robot) and :mod:`controller.core.drive`'s tether (a
+    predicted robot dragged by the leash at its maximum)."""
+    dx = x_m - centre_x_m
+    dy = y_m - centre_y_m
+    d = math.hypot(dx, dy)
+    if d <= radius_m:
+        return x_m, y_m
+    return centre_x_m + dx * radius_m / d, centre_y_m + dy * radius_m / d
 
 
 class Pose2(NamedTuple):

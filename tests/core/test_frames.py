@@ -3,7 +3,14 @@ import math
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.core.frames import Pose2, Transform2, wrap_angle, wxyz_from_yaw, yaw_from_wxyz
+from controller.core.frames import (
+    Pose2,
+    Transform2,
+    within_disc,
+    wrap_angle,
+    wxyz_from_yaw,
+    yaw_from_wxyz,
+)
 
 coord = st.floats(-100, 100, allow_nan=False)
 angle = st.floats(-10, 10, allow_nan=False)
@@ -67,3 +74,15 @@ def test_wrap_angle_range():
     for a in (-7.0, -math.pi, 0.0, math.pi, 7.0):
         w = wrap_angle(a)
         assert -math.pi <= w < math.pi
+
+
+@given(coord, coord, coord, coord, st.floats(0.01, 50, allow_nan=False))
+def test_within_disc_keeps_inside_points_and_pulls_outside_ones_to_the_rim(x, y, cx, cy, r):
+    px, py = within_disc(x, y, cx, cy, r)
+    d = math.hypot(x - cx, y - cy)
+    if d <= r:
+        assert (px, py) == (x, y)
+    else:
+        assert close(math.hypot(px - cx, py - cy), r, 1e-9)
+        # on the segment from the centre to the point: same direction
+        assert (px - cx) * (x - cx) + (py - cy) * (y - cy) > 0.0
