@@ -42,6 +42,7 @@ import math
 from typing import Final
 
 from controller.core.room import Room
+from controller.core.values import Value
 
 __all__ = [
     "WALK_SPEED_MPS",
@@ -60,7 +61,7 @@ speed in an HMD (1.39 m/s x 0.9, docs/participant-model.md). A walker who is slo
 now (starting off after a reset) reaches it within about a second."""
 
 
-class Walker:
+class Walker(Value):
     """A user as this stage sees them: tracked position (m) and the velocity their
     corridor is swept at (m/s, :func:`corridor_velocity`), frame P.
 
@@ -68,9 +69,11 @@ class Walker:
     and a compiled ``NamedTuple`` is still built by Python code (its generated
     ``__new__``), about ten times the cost of a compiled class
     (docs/architecture.md, "Compiled core"). Immutable: ``Final`` attributes
-    (mypy rejects an assignment; compiled, so does the class)."""
+    (mypy rejects an assignment; compiled, so does the class). ``repr``, ``==``
+    and ``hash`` from its ``_fields`` (:class:`controller.core.values.Value`)."""
 
-    __slots__ = ("vx_mps", "vy_mps", "x_m", "y_m")
+    _fields = ("x_m", "y_m", "vx_mps", "vy_mps")
+    __slots__ = _fields
     x_m: Final[float]
     y_m: Final[float]
     vx_mps: Final[float]
@@ -82,16 +85,14 @@ class Walker:
         self.vx_mps = vx_mps
         self.vy_mps = vy_mps
 
-    def __repr__(self) -> str:
-        return f"Walker({self.x_m!r}, {self.y_m!r}, {self.vx_mps!r}, {self.vy_mps!r})"
 
-
-class Corridor:
+class Corridor(Value):
     """The corridors' shape: half width (m: a user's body radius, the robot's and the
     gap), the time they look ahead (s) and the speed below which a walker has no
     corridor, only a body (m/s). A native value class like :class:`Walker`."""
 
-    __slots__ = ("half_width_m", "horizon_s", "min_speed_mps")
+    _fields = ("half_width_m", "horizon_s", "min_speed_mps")
+    __slots__ = _fields
     half_width_m: Final[float]
     horizon_s: Final[float]
     min_speed_mps: Final[float]
@@ -101,16 +102,14 @@ class Corridor:
         self.horizon_s = horizon_s
         self.min_speed_mps = min_speed_mps
 
-    def __repr__(self) -> str:
-        return f"Corridor({self.half_width_m!r}, {self.horizon_s!r}, {self.min_speed_mps!r})"
 
-
-class GoalLimits:
+class GoalLimits(Value):
     """Where a moved goal may go: inside ``room`` by ``margin_m`` and, for a leashed
     robot, within ``reach_m`` of the hand at ``hand_xy`` (``None``: no leash). A
     native value class like :class:`Walker`."""
 
-    __slots__ = ("hand_xy", "margin_m", "reach_m", "room")
+    _fields = ("room", "margin_m", "hand_xy", "reach_m")
+    __slots__ = _fields
     room: Final[Room]
     margin_m: Final[float]
     hand_xy: Final[tuple[float, float] | None]
@@ -127,9 +126,6 @@ class GoalLimits:
         self.margin_m = margin_m
         self.hand_xy = hand_xy
         self.reach_m = reach_m
-
-    def __repr__(self) -> str:
-        return f"GoalLimits({self.room!r}, {self.margin_m!r}, {self.hand_xy!r}, {self.reach_m!r})"
 
 
 SIDE_LOOKAHEAD_S = 0.5

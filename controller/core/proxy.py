@@ -24,28 +24,27 @@ from typing import Final
 from controller.core.frames import Transform2
 from controller.core.params import Params
 from controller.core.room import Room
+from controller.core.values import Value
 
 __all__ = ["ProxyTarget", "keep_apart", "leash_reach_m", "robot_target", "within_bearing"]
 
 DEG = math.pi / 180.0
 
 
-class ProxyTarget:
+class ProxyTarget(Value):
     """``r_star_xy``: the co-located point; ``goal_xy``: where the robot drives (frame P).
 
     A native value class, not a ``NamedTuple``, for the per-tick cost
     (:class:`controller.core.clearance.Walker` says why); immutable (``Final``)."""
 
-    __slots__ = ("goal_xy", "r_star_xy")
+    _fields = ("r_star_xy", "goal_xy")
+    __slots__ = _fields
     r_star_xy: Final[tuple[float, float]]
     goal_xy: Final[tuple[float, float]]
 
     def __init__(self, r_star_xy: tuple[float, float], goal_xy: tuple[float, float]) -> None:
         self.r_star_xy = r_star_xy
         self.goal_xy = goal_xy
-
-    def __repr__(self) -> str:
-        return f"ProxyTarget({self.r_star_xy!r}, {self.goal_xy!r})"
 
 
 def robot_target(

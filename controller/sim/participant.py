@@ -72,6 +72,7 @@ from typing import TYPE_CHECKING, Final
 from controller.core.frames import Pose2, Transform2, wrap_angle
 from controller.core.resets import ResetState
 from controller.core.shared_view import AVATAR, ShownBody
+from controller.core.values import Value
 
 if TYPE_CHECKING:
     from controller.core.room import Room
@@ -275,13 +276,14 @@ def draw_model(
     return ParticipantModel(**drawn)
 
 
-class DogPercept:
+class DogPercept(Value):
     """The dog as the renderer shows it: pose in V, speed (m/s) and mode.
 
     A native value class, not a ``NamedTuple``, for the per-tick cost
     (:class:`controller.core.clearance.Walker` says why); immutable (``Final``)."""
 
-    __slots__ = ("mode", "speed_mps", "x_m", "y_m")
+    _fields = ("x_m", "y_m", "speed_mps", "mode")
+    __slots__ = _fields
     x_m: Final[float]
     y_m: Final[float]
     speed_mps: Final[float]
@@ -292,9 +294,6 @@ class DogPercept:
         self.y_m = y_m
         self.speed_mps = speed_mps
         self.mode = mode
-
-    def __repr__(self) -> str:
-        return f"DogPercept({self.x_m!r}, {self.y_m!r}, {self.speed_mps!r}, {self.mode!r})"
 
 
 def near_collision_distance_m(
