@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from controller.core.events import EV_DOG_MODE, EV_GUIDANCE, Event
 from controller.core.frames import Pose2, Transform2, within_disc, wrap_angle
 from controller.core.params import Params
 from controller.core.stages import ObjectInput, ObjectState, ObjectUpdate
+from controller.core.values import Value
 
 __all__ = [
     "DISTRACT",
@@ -107,7 +108,7 @@ def centre_side_m(user_P: Pose2, centre_xy: tuple[float, float], offset_m: float
     return abs(offset_m) * share
 
 
-class RobotLimits(NamedTuple):
+class RobotLimits(Value):
     """What the dog may do in frame P so the robot can be where it is.
 
     ``speed_mps``: the dog's top speed (a share of the robot's, the rest is the
@@ -117,10 +118,20 @@ class RobotLimits(NamedTuple):
     (both wheels within their limit).
     """
 
-    speed_mps: float
-    accel_mps2: float
-    wheel_speed_mps: float
-    wheel_separation_m: float
+    _fields = ("speed_mps", "accel_mps2", "wheel_speed_mps", "wheel_separation_m")
+    __slots__ = _fields
+    speed_mps: Final[float]
+    accel_mps2: Final[float]
+    wheel_speed_mps: Final[float]
+    wheel_separation_m: Final[float]
+
+    def __init__(
+        self, speed_mps: float, accel_mps2: float, wheel_speed_mps: float, wheel_separation_m: float
+    ) -> None:
+        self.speed_mps = speed_mps
+        self.accel_mps2 = accel_mps2
+        self.wheel_speed_mps = wheel_speed_mps
+        self.wheel_separation_m = wheel_separation_m
 
     def turn_rate_rad_s(self, speed_mps: float) -> float:
         """Largest turn rate (rad/s) a differential drive has at ``speed_mps``."""
@@ -137,13 +148,21 @@ def robot_limits(params: Params, wheel_separation_m: float) -> RobotLimits:
     )
 
 
-class PaceState(NamedTuple):
+class PaceState(Value):
     """The dog's motion in frame P: position (m), heading (rad), speed (m/s)."""
 
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    speed_mps: float
+    _fields = ("x_m", "y_m", "yaw_rad", "speed_mps")
+    __slots__ = _fields
+    x_m: Final[float]
+    y_m: Final[float]
+    yaw_rad: Final[float]
+    speed_mps: Final[float]
+
+    def __init__(self, x_m: float, y_m: float, yaw_rad: float, speed_mps: float) -> None:
+        self.x_m = x_m
+        self.y_m = y_m
+        self.yaw_rad = yaw_rad
+        self.speed_mps = speed_mps
 
 
 PACE_TURN_GAIN_PER_S = 4.0
@@ -453,7 +472,7 @@ class Dog:
         pace = move_within_limits(pace, ptx, pty, limits, ctx.dt_s)
         if robot is not None:
             px, py = held_to((pace.x_m, pace.y_m), robot, gap)
-            pace = pace._replace(x_m=px, y_m=py)
+            pace = PaceState(px, py, pace.yaw_rad, pace.speed_mps)
         x, y = T.apply(pace.x_m, pace.y_m)
         return ObjectState(
             x,

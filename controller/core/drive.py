@@ -26,10 +26,11 @@ filtered; with
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Final
 
 from controller.core.frames import Pose2, within_disc, wrap_angle
 from controller.core.params import Params
+from controller.core.values import Value
 
 __all__ = [
     "DriveCommand",
@@ -78,7 +79,7 @@ def wheel_speeds_for_arc(
     return (speed_mps * (1.0 - k), speed_mps * (1.0 + k))
 
 
-class DriveState(NamedTuple):
+class DriveState(Value):
     """The follower's memory.
 
     ``left_mps``/``right_mps`` are the last nominal speeds (before drift
@@ -86,31 +87,96 @@ class DriveState(NamedTuple):
     actually sent (the drift estimate compares tracked motion with these).
     """
 
-    holding: bool = True
-    left_mps: float = 0.0
-    right_mps: float = 0.0
-    bias: float = 0.0
-    window_yaw0_rad: float | None = None
-    window_pred_rad: float = 0.0
-    window_path_m: float = 0.0
-    window_s: float = 0.0
-    window_x0_m: float = 0.0
-    window_y0_m: float = 0.0
-    sent_left_mps: float = 0.0
-    sent_right_mps: float = 0.0
-    goal_x_m: float = math.nan
-    goal_y_m: float = math.nan
-    goal_vx_mps: float = 0.0
-    goal_vy_mps: float = 0.0
+    _fields = (
+        "holding",
+        "left_mps",
+        "right_mps",
+        "bias",
+        "window_yaw0_rad",
+        "window_pred_rad",
+        "window_path_m",
+        "window_s",
+        "window_x0_m",
+        "window_y0_m",
+        "sent_left_mps",
+        "sent_right_mps",
+        "goal_x_m",
+        "goal_y_m",
+        "goal_vx_mps",
+        "goal_vy_mps",
+    )
+    __slots__ = _fields
+    holding: Final[bool]
+    left_mps: Final[float]
+    right_mps: Final[float]
+    bias: Final[float]
+    window_yaw0_rad: Final[float | None]
+    window_pred_rad: Final[float]
+    window_path_m: Final[float]
+    window_s: Final[float]
+    window_x0_m: Final[float]
+    window_y0_m: Final[float]
+    sent_left_mps: Final[float]
+    sent_right_mps: Final[float]
+    goal_x_m: Final[float]
+    goal_y_m: Final[float]
+    goal_vx_mps: Final[float]
+    goal_vy_mps: Final[float]
+
+    def __init__(
+        self,
+        holding: bool = True,
+        left_mps: float = 0.0,
+        right_mps: float = 0.0,
+        bias: float = 0.0,
+        window_yaw0_rad: float | None = None,
+        window_pred_rad: float = 0.0,
+        window_path_m: float = 0.0,
+        window_s: float = 0.0,
+        window_x0_m: float = 0.0,
+        window_y0_m: float = 0.0,
+        sent_left_mps: float = 0.0,
+        sent_right_mps: float = 0.0,
+        goal_x_m: float = math.nan,
+        goal_y_m: float = math.nan,
+        goal_vx_mps: float = 0.0,
+        goal_vy_mps: float = 0.0,
+    ) -> None:
+        self.holding = holding
+        self.left_mps = left_mps
+        self.right_mps = right_mps
+        self.bias = bias
+        self.window_yaw0_rad = window_yaw0_rad
+        self.window_pred_rad = window_pred_rad
+        self.window_path_m = window_path_m
+        self.window_s = window_s
+        self.window_x0_m = window_x0_m
+        self.window_y0_m = window_y0_m
+        self.sent_left_mps = sent_left_mps
+        self.sent_right_mps = sent_right_mps
+        self.goal_x_m = goal_x_m
+        self.goal_y_m = goal_y_m
+        self.goal_vx_mps = goal_vx_mps
+        self.goal_vy_mps = goal_vy_mps
 
 
-class DriveCommand(NamedTuple):
+class DriveCommand(Value):
     """Wheel speeds to send (m/s) and the planned arc's curvature (1/m, + left)."""
 
-    left_mps: float
-    right_mps: float
-    curvature_per_m: float
-    turning_in_place: bool
+    _fields = ("left_mps", "right_mps", "curvature_per_m", "turning_in_place")
+    __slots__ = _fields
+    left_mps: Final[float]
+    right_mps: Final[float]
+    curvature_per_m: Final[float]
+    turning_in_place: Final[bool]
+
+    def __init__(
+        self, left_mps: float, right_mps: float, curvature_per_m: float, turning_in_place: bool
+    ) -> None:
+        self.left_mps = left_mps
+        self.right_mps = right_mps
+        self.curvature_per_m = curvature_per_m
+        self.turning_in_place = turning_in_place
 
 
 STOP = DriveCommand(0.0, 0.0, 0.0, False)
@@ -365,28 +431,50 @@ def keep_clear(
     return command
 
 
-class Mover(NamedTuple):
+class Mover(Value):
     """A body the robot must not touch, as :func:`evade` predicts it (frame P): its
     tracked position (m), velocity (m/s) and the centre distance (m) below which the
     robot's body would be in contact with it or inside the gap kept."""
 
-    x_m: float
-    y_m: float
-    vx_mps: float
-    vy_mps: float
-    distance_m: float
+    _fields = ("x_m", "y_m", "vx_mps", "vy_mps", "distance_m")
+    __slots__ = _fields
+    x_m: Final[float]
+    y_m: Final[float]
+    vx_mps: Final[float]
+    vy_mps: Final[float]
+    distance_m: Final[float]
+
+    def __init__(
+        self, x_m: float, y_m: float, vx_mps: float, vy_mps: float, distance_m: float
+    ) -> None:
+        self.x_m = x_m
+        self.y_m = y_m
+        self.vx_mps = vx_mps
+        self.vy_mps = vy_mps
+        self.distance_m = distance_m
 
 
-class Tether(NamedTuple):
+class Tether(Value):
     """The leash as :func:`evade` predicts it (frame P): the handle's position (m) and
     velocity (m/s), and the handle-robot distance (m) at which the leash is at its
     maximum tension and drags the robot after the hand instead of stretching."""
 
-    x_m: float
-    y_m: float
-    vx_mps: float
-    vy_mps: float
-    reach_m: float
+    _fields = ("x_m", "y_m", "vx_mps", "vy_mps", "reach_m")
+    __slots__ = _fields
+    x_m: Final[float]
+    y_m: Final[float]
+    vx_mps: Final[float]
+    vy_mps: Final[float]
+    reach_m: Final[float]
+
+    def __init__(
+        self, x_m: float, y_m: float, vx_mps: float, vy_mps: float, reach_m: float
+    ) -> None:
+        self.x_m = x_m
+        self.y_m = y_m
+        self.vx_mps = vx_mps
+        self.vy_mps = vy_mps
+        self.reach_m = reach_m
 
 
 def _tethered(rx: float, ry: float, tether: Tether | None, t_s: float) -> tuple[float, float]:

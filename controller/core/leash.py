@@ -12,18 +12,28 @@ tracked positions are projected on the floor.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Final
+
+from controller.core.values import Value
 
 __all__ = ["LeashForce", "leash_force", "max_stretch_m"]
 
 
-class LeashForce(NamedTuple):
+class LeashForce(Value):
     """Tension (N, >= 0), force on the hand (N, frame P) and the handle-robot distance (m)."""
 
-    tension_n: float
-    fx_n: float
-    fy_n: float
-    distance_m: float
+    _fields = ("tension_n", "fx_n", "fy_n", "distance_m")
+    __slots__ = _fields
+    tension_n: Final[float]
+    fx_n: Final[float]
+    fy_n: Final[float]
+    distance_m: Final[float]
+
+    def __init__(self, tension_n: float, fx_n: float, fy_n: float, distance_m: float) -> None:
+        self.tension_n = tension_n
+        self.fx_n = fx_n
+        self.fy_n = fy_n
+        self.distance_m = distance_m
 
 
 SLACK = LeashForce(0.0, 0.0, 0.0, 0.0)

@@ -24,9 +24,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Final
 
 from controller.core.params import Params
+from controller.core.values import Value
 
 __all__ = [
     "TriggerState",
@@ -47,17 +48,35 @@ MAX_STEP_JUMP_M = 0.5
 walking (6.7 m/s at 90 Hz is faster than anyone walks): the estimate ignores it."""
 
 
-class TriggerState(NamedTuple):
+class TriggerState(Value):
     """The trigger's memory: the filtered walking velocity (m/s, frame P), the last
     tracked position (``nan`` before the first), whether guidance is wanted, and the
     latest predicted time to the reset buffer (s, ``inf`` when not approaching it)."""
 
-    vx_mps: float = 0.0
-    vy_mps: float = 0.0
-    last_x_m: float = math.nan
-    last_y_m: float = math.nan
-    active: bool = False
-    time_to_boundary_s: float = math.inf
+    _fields = ("vx_mps", "vy_mps", "last_x_m", "last_y_m", "active", "time_to_boundary_s")
+    __slots__ = _fields
+    vx_mps: Final[float]
+    vy_mps: Final[float]
+    last_x_m: Final[float]
+    last_y_m: Final[float]
+    active: Final[bool]
+    time_to_boundary_s: Final[float]
+
+    def __init__(
+        self,
+        vx_mps: float = 0.0,
+        vy_mps: float = 0.0,
+        last_x_m: float = math.nan,
+        last_y_m: float = math.nan,
+        active: bool = False,
+        time_to_boundary_s: float = math.inf,
+    ) -> None:
+        self.vx_mps = vx_mps
+        self.vy_mps = vy_mps
+        self.last_x_m = last_x_m
+        self.last_y_m = last_y_m
+        self.active = active
+        self.time_to_boundary_s = time_to_boundary_s
 
 
 def estimate_velocity(

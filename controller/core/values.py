@@ -16,7 +16,8 @@ also its ``__slots__``)::
         x_m: Final[float]
         ...
 
-The ``repr`` is a ``NamedTuple``'s, ``Walker(x_m=0.0, y_m=1.0, ...)``; equal
+The ``repr`` is a ``NamedTuple``'s, ``Walker(x_m=0.0, y_m=1.0, ...)``, and so
+are ``_replace`` and pickling (by class and fields); equal
 means the same class and equal fields, compared as a tuple of them is (a NaN
 field is equal only to the same float object, and a compiled class boxes its
 float fields anew on each read, so compare values with NaN fields by ``repr``).
@@ -24,9 +25,11 @@ float fields anew on each read, so compare values with NaN fields by ``repr``).
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar, TypeVar, cast
 
 __all__ = ["Value"]
+
+_V = TypeVar("_V", bound="Value")
 
 
 class Value:
@@ -55,3 +58,14 @@ class Value:
 
     def __hash__(self) -> int:
         return hash(self._values())
+
+    def __reduce__(self) -> tuple[object, tuple[object, ...]]:
+        """Pickled and copied as its class and fields (a compiled class has no
+        ``__dict__`` for the default protocol to restore)."""
+        return (type(self), self._values())
+
+    def _replace(self: _V, **changes: object) -> _V:
+        """A copy with ``changes`` to some fields, as a ``NamedTuple``'s ``_replace``."""
+        values = dict(zip(self._fields, self._values(), strict=True))
+        values.update(changes)
+        return cast(Any, type(self))(**values)  # type: ignore[no-any-return]

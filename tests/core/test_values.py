@@ -1,12 +1,17 @@
 """The native value classes' shared ``repr``, equality and hash (controller/core/values.py)."""
 
+import copy
+import pickle
 from typing import NamedTuple
 
 import pytest
 
 import controller.core
 from controller.core.clearance import GoalLimits, Walker
+from controller.core.drive import DriveState
+from controller.core.leash import LeashForce
 from controller.core.proxy import ProxyTarget
+from controller.core.trigger import TriggerState
 from controller.core.values import Value
 from controller.sim.participant import DogPercept
 
@@ -41,7 +46,7 @@ def test_equal_means_same_class_and_equal_fields():
 
 
 def test_the_fields_are_the_slots():
-    for cls in (Walker, GoalLimits, ProxyTarget, DogPercept):
+    for cls in (Walker, GoalLimits, ProxyTarget, DogPercept, DriveState, TriggerState):
         assert issubclass(cls, Value)
         assert cls.__slots__ == cls._fields
 
@@ -51,3 +56,15 @@ def test_compiled_values_are_immutable():
     walker = Walker(0.0, 1.0, 2.0, 3.0)
     with pytest.raises(AttributeError):
         walker.x_m = 5.0  # type: ignore[misc]
+
+
+def test_replace_and_pickle_keep_every_field():
+    state = DriveState(holding=False, bias=0.1)
+    moved = state._replace(left_mps=0.3, goal_x_m=1.5)
+    assert (moved.holding, moved.bias, moved.left_mps, moved.goal_x_m) == (False, 0.1, 0.3, 1.5)
+    assert state.left_mps == 0.0  # the original is unchanged
+    for value in (moved, TriggerState(1.2, 0.0), LeashForce(1.0, 0.5, -0.5, 0.9)):
+        again = pickle.loads(pickle.dumps(value))
+        assert type(again) is type(value)
+        assert repr(again) == repr(value)
+        assert repr(copy.deepcopy(value)) == repr(value)
