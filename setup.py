@@ -30,7 +30,7 @@ from setuptools.command.build_ext import build_ext
 HERE = Path(__file__).resolve().parent
 COMPILED_PACKAGES: dict[str, frozenset[str]] = {
     "controller/core": frozenset(
-        {"__init__.py", "params.py", "registry.py", "assets.py", "city.py", "city_cache.py"}
+        {"__init__.py", "registry.py", "assets.py", "city.py", "city_cache.py"}
     ),
     "controller/sim": frozenset(
         {
@@ -46,9 +46,12 @@ COMPILED_PACKAGES: dict[str, frozenset[str]] = {
         }
     ),
 }
-"""Each compiled package and the modules left pure in it. Core: ``params`` (the schema
-machinery: dataclass field introspection, not on the per-tick path), ``registry`` (entry
+"""Each compiled package and the modules left pure in it. Core: ``registry`` (entry
 points), ``assets``, ``city`` and ``city_cache`` (file and trimesh I/O at start-up).
+``params`` is compiled: the tick reads about 200 ``Params`` fields, each a generic
+attribute lookup from compiled code while the class was pure (its dataclasses have no
+``slots=True``: a compiled class has no ``__dict__`` anyway, and a slots dataclass
+rebuilt from a compiled class crashed the interpreter in a garbage collection).
 Simulator: ``body`` (``runtime_checkable`` protocols: compiled, they are classes
 ``typing.runtime_checkable`` rejects at import), ``noise`` (``FastRandom`` subclasses
 ``random.Random``, a Python class over a C base, which a compiled class cannot extend;

@@ -36,7 +36,7 @@ class ParamError(InputError):
         self.problems = tuple(problems)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class ParamSpec:
     """Metadata of one parameter.
 
@@ -80,16 +80,15 @@ class ParamSpec:
             return value, f"{self.name}: {str(value)[:20]}... is outside its bounds {bounds}"
         if not math.isfinite(number):
             return value, f"{self.name}: expected a finite number, got {value!r}"
-        if self.kind == "int":
-            if number != int(number):
-                return value, f"{self.name}: expected an integer, got {value!r}"
-            number = int(number)
+        if self.kind == "int" and number != int(number):
+            return value, f"{self.name}: expected an integer, got {value!r}"
         assert self.lo is not None
         assert self.hi is not None
         if not self.lo <= number <= self.hi:
             bounds = f"[{self.lo:g}, {self.hi:g}] {self.unit}".rstrip()
             return value, f"{self.name}: {value!r} is outside its bounds {bounds}"
-        return number, None
+        # an int parameter's value is an int (compiled, a float variable cannot hold one)
+        return (int(number) if self.kind == "int" else number), None
 
 
 def param(
@@ -134,7 +133,7 @@ def param(
     return field(default=default, metadata=meta)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class Params:
     """All tunable parameters. Units are in the names; see :data:`SCHEMA`."""
 
