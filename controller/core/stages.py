@@ -26,9 +26,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, Final, NamedTuple, Protocol
 
 from controller.core.frames import Pose2, Transform2
+from controller.core.values import Value
 from controller.core.wheels import WheelMapping  # at run time: the compiled RobotModel needs it
 
 # A field typed with a name imported only here is written as a string ("Params"): the compiled
@@ -147,7 +148,7 @@ class Resetter(Protocol):
     def is_done(self, reset: ResetState, yaw_rad: float, tolerance_rad: float) -> bool: ...
 
 
-class ObjectState(NamedTuple):
+class ObjectState(Value):
     """An object of interest in frame V: pose, speed, mode and its current target.
 
     ``mode`` is the object's own word (the dog: ``follow`` / ``distract``;
@@ -157,24 +158,64 @@ class ObjectState(NamedTuple):
     distract goal held in P, :class:`controller.core.companion.DogMemory`).
     """
 
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    speed_mps: float
-    mode: str
-    mode_since_s: float
-    target_x_m: float
-    target_y_m: float
-    goal_name: str | None = None
-    goal_kind: str | None = None
-    memory: Any = None
+    _fields = (
+        "x_m",
+        "y_m",
+        "yaw_rad",
+        "speed_mps",
+        "mode",
+        "mode_since_s",
+        "target_x_m",
+        "target_y_m",
+        "goal_name",
+        "goal_kind",
+        "memory",
+    )
+    __slots__ = _fields
+    x_m: Final[float]
+    y_m: Final[float]
+    yaw_rad: Final[float]
+    speed_mps: Final[float]
+    mode: Final[str]
+    mode_since_s: Final[float]
+    target_x_m: Final[float]
+    target_y_m: Final[float]
+    goal_name: Final[str | None]
+    goal_kind: Final[str | None]
+    memory: Final[Any]
+
+    def __init__(
+        self,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        speed_mps: float,
+        mode: str,
+        mode_since_s: float,
+        target_x_m: float,
+        target_y_m: float,
+        goal_name: str | None = None,
+        goal_kind: str | None = None,
+        memory: Any = None,
+    ) -> None:
+        self.x_m = x_m
+        self.y_m = y_m
+        self.yaw_rad = yaw_rad
+        self.speed_mps = speed_mps
+        self.mode = mode
+        self.mode_since_s = mode_since_s
+        self.target_x_m = target_x_m
+        self.target_y_m = target_y_m
+        self.goal_name = goal_name
+        self.goal_kind = goal_kind
+        self.memory = memory
 
     @property
     def pose(self) -> Pose2:
         return Pose2(self.x_m, self.y_m, self.yaw_rad)
 
 
-class ObjectInput(NamedTuple):
+class ObjectInput(Value):
     """What an object of interest sees each tick (the ``haptics`` condition only).
 
     ``moving``: the user walks (faster than the follow threshold);
@@ -188,26 +229,84 @@ class ObjectInput(NamedTuple):
     untracked, stale or no robot), where a leashed object's body is.
     """
 
-    params: "Params"
-    room: "Room"
-    city: "object"
-    t_s: float
-    dt_s: float
-    user_P: Pose2
-    user_V: Pose2
-    T_VP: Transform2
-    moving: bool
-    reset_started: bool
-    resetting: bool
-    guidance_wanted: bool
-    distance_to_boundary_m: float
-    reset_ended: bool = False
-    user_velocity_mps: tuple[float, float] = (0.0, 0.0)
-    wheel_separation_m: float = 0.19
-    robot_xy: tuple[float, float] | None = None
+    _fields = (
+        "params",
+        "room",
+        "city",
+        "t_s",
+        "dt_s",
+        "user_P",
+        "user_V",
+        "T_VP",
+        "moving",
+        "reset_started",
+        "resetting",
+        "guidance_wanted",
+        "distance_to_boundary_m",
+        "reset_ended",
+        "user_velocity_mps",
+        "wheel_separation_m",
+        "robot_xy",
+    )
+    __slots__ = _fields
+    params: Final[Params]
+    room: Final[Room]
+    city: Final[object]
+    t_s: Final[float]
+    dt_s: Final[float]
+    user_P: Final[Pose2]
+    user_V: Final[Pose2]
+    T_VP: Final[Transform2]
+    moving: Final[bool]
+    reset_started: Final[bool]
+    resetting: Final[bool]
+    guidance_wanted: Final[bool]
+    distance_to_boundary_m: Final[float]
+    reset_ended: Final[bool]
+    user_velocity_mps: Final[tuple[float, float]]
+    wheel_separation_m: Final[float]
+    robot_xy: Final[tuple[float, float] | None]
+
+    def __init__(
+        self,
+        params: Params,
+        room: Room,
+        city: object,
+        t_s: float,
+        dt_s: float,
+        user_P: Pose2,
+        user_V: Pose2,
+        T_VP: Transform2,
+        moving: bool,
+        reset_started: bool,
+        resetting: bool,
+        guidance_wanted: bool,
+        distance_to_boundary_m: float,
+        reset_ended: bool = False,
+        user_velocity_mps: tuple[float, float] = (0.0, 0.0),
+        wheel_separation_m: float = 0.19,
+        robot_xy: tuple[float, float] | None = None,
+    ) -> None:
+        self.params = params
+        self.room = room
+        self.city = city
+        self.t_s = t_s
+        self.dt_s = dt_s
+        self.user_P = user_P
+        self.user_V = user_V
+        self.T_VP = T_VP
+        self.moving = moving
+        self.reset_started = reset_started
+        self.resetting = resetting
+        self.guidance_wanted = guidance_wanted
+        self.distance_to_boundary_m = distance_to_boundary_m
+        self.reset_ended = reset_ended
+        self.user_velocity_mps = user_velocity_mps
+        self.wheel_separation_m = wheel_separation_m
+        self.robot_xy = robot_xy
 
 
-class ObjectUpdate(NamedTuple):
+class ObjectUpdate(Value):
     """An object's new state and the events it emitted.
 
     ``guiding``: the object is guiding the user (the dog distracting), which
@@ -216,10 +315,24 @@ class ObjectUpdate(NamedTuple):
     holds still).
     """
 
-    state: ObjectState
-    events: tuple[Event, ...] = ()
-    guiding: bool = False
-    present: bool = True
+    _fields = ("state", "events", "guiding", "present")
+    __slots__ = _fields
+    state: Final[ObjectState]
+    events: Final[tuple[Event, ...]]
+    guiding: Final[bool]
+    present: Final[bool]
+
+    def __init__(
+        self,
+        state: ObjectState,
+        events: tuple[Event, ...] = (),
+        guiding: bool = False,
+        present: bool = True,
+    ) -> None:
+        self.state = state
+        self.events = events
+        self.guiding = guiding
+        self.present = present
 
 
 class ObjectOfInterest(Protocol):
