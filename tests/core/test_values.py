@@ -8,7 +8,7 @@ import pytest
 
 import controller.core
 from controller.core.clearance import GoalLimits, Walker
-from controller.core.drive import DriveState
+from controller.core.drive import DriveState, Mover, Tether
 from controller.core.leash import LeashForce
 from controller.core.proxy import ProxyTarget
 from controller.core.trigger import TriggerState
@@ -41,14 +41,15 @@ def test_equal_means_same_class_and_equal_fields():
     assert Walker(0.0, 1.0, 2.0, 3.0) != Walker(0.0, 1.0, 2.0, 3.5)
     assert hash(Walker(0.0, 1.0, 2.0, 3.0)) == hash(Walker(0.0, 1.0, 2.0, 3.0))
     # another class with the same field values is not equal, nor is a plain tuple
-    assert Walker(0.0, 1.0, 2.0, 3.0) != DogPercept(0.0, 1.0, 2.0, 3.0)  # type: ignore[arg-type]
+    assert Mover(0.0, 1.0, 2.0, 3.0, 4.0) != Tether(0.0, 1.0, 2.0, 3.0, 4.0)
     assert Walker(0.0, 1.0, 2.0, 3.0) != (0.0, 1.0, 2.0, 3.0)
 
 
 def test_the_fields_are_the_slots():
     for cls in (Walker, GoalLimits, ProxyTarget, DogPercept, DriveState, TriggerState):
         assert issubclass(cls, Value)
-        assert cls.__slots__ == cls._fields
+        if "__slots__" in vars(cls):  # pure; a compiled class has a fixed layout instead
+            assert cls.__slots__ == cls._fields
 
 
 @pytest.mark.skipif(not controller.core.build_info()["compiled"], reason="pure: Final is mypy's")
