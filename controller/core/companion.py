@@ -21,7 +21,15 @@ from dataclasses import dataclass
 from typing import Final, NamedTuple
 
 from controller.core.events import EV_DOG_MODE, EV_GUIDANCE, Event
-from controller.core.frames import Pose2, Transform2, within_disc, wrap_angle
+from controller.core.frames import (
+    Pose2,
+    Transform2,
+    transform_point,
+    transform_point_inverse,
+    transform_pose,
+    within_disc,
+    wrap_angle,
+)
 from controller.core.params import Params
 from controller.core.stages import ObjectInput, ObjectState, ObjectUpdate
 from controller.core.values import Value
@@ -230,7 +238,7 @@ def choose_distract_goal(
     ``goal_clearance_m`` away from it. Ray queries go to the city's mesh
     (trimesh), at the dog's height.
     """
-    ux, uy = T_VP.apply(*user_P_xy)
+    ux, uy = transform_point(T_VP, *user_P_xy)
     px = center_P_xy[0] - user_P_xy[0]
     py = center_P_xy[1] - user_P_xy[1]
     c = math.cos(T_VP.yaw_rad)
@@ -354,7 +362,7 @@ class Dog:
         side = None
         if params.dog_side == "centre":
             side = centre_side_m(user, ctx.room.center_xy, params.dog_side_offset_m)
-        return follow_target(ctx.T_VP.apply_pose(user), params, side)
+        return follow_target(transform_pose(ctx.T_VP, user), params, side)
 
     @staticmethod
     def _goal(ctx: ObjectInput) -> tuple[DistractGoal, DogMemory]:
@@ -364,7 +372,7 @@ class Dog:
         )
         held = None
         if ctx.params.distract_goal_frame == "P":
-            held = ctx.T_VP.apply_inverse(goal.x_m, goal.y_m)
+            held = transform_point_inverse(ctx.T_VP, goal.x_m, goal.y_m)
         return goal, DogMemory(None, held)
 
     def _mode(
@@ -442,7 +450,7 @@ class Dog:
             )
             return dog, fx, fy, (event,)
         if memory.goal_P is not None:
-            tx, ty = ctx.T_VP.apply(*memory.goal_P)
+            tx, ty = transform_point(ctx.T_VP, *memory.goal_P)
             return dog, tx, ty, ()
         return dog, dog.target_x_m, dog.target_y_m, ()
 
@@ -459,21 +467,21 @@ class Dog:
         if not params.companion_within_robot_limits:
             moved = move_dog(dog, tx, ty, params, ctx.dt_s)
             if robot is not None:
-                px, py = held_to(T.apply_inverse(moved.x_m, moved.y_m), robot, gap)
-                hx, hy = T.apply(px, py)
+                px, py = held_to(transform_point_inverse(T, moved.x_m, moved.y_m), robot, gap)
+                hx, hy = transform_point(T, px, py)
                 moved = moved._replace(x_m=hx, y_m=hy)
             return moved._replace(memory=memory._replace(pace=None))
         pace = memory.pace
         if pace is None:
-            px, py = T.apply_inverse(dog.x_m, dog.y_m)
+            px, py = transform_point_inverse(T, dog.x_m, dog.y_m)
             pace = PaceState(px, py, wrap_angle(dog.yaw_rad - T.yaw_rad), dog.speed_mps)
-        ptx, pty = T.apply_inverse(tx, ty)
+        ptx, pty = transform_point_inverse(T, tx, ty)
         limits = robot_limits(params, ctx.wheel_separation_m)
         pace = move_within_limits(pace, ptx, pty, limits, ctx.dt_s)
         if robot is not None:
             px, py = held_to((pace.x_m, pace.y_m), robot, gap)
             pace = PaceState(px, py, pace.yaw_rad, pace.speed_mps)
-        x, y = T.apply(pace.x_m, pace.y_m)
+        x, y = transform_point(T, pace.x_m, pace.y_m)
         return ObjectState(
             x,
             y,

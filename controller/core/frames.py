@@ -20,6 +20,10 @@ from typing import NamedTuple
 __all__ = [
     "Pose2",
     "Transform2",
+    "rotate_about",
+    "transform_point",
+    "transform_point_inverse",
+    "transform_pose",
     "within_disc",
     "wrap_angle",
     "wxyz_from_yaw",
@@ -82,22 +86,16 @@ class Transform2(NamedTuple):
         return Transform2(0.0, 0.0, 0.0)
 
     def apply(self, x_m: float, y_m: float) -> tuple[float, float]:
-        """Map a point from ``B`` to ``A``."""
-        c = math.cos(self.yaw_rad)
-        s = math.sin(self.yaw_rad)
-        return (c * x_m - s * y_m + self.x_m, s * x_m + c * y_m + self.y_m)
+        """Map a point from ``B`` to ``A`` (:func:`transform_point`)."""
+        return transform_point(self, x_m, y_m)
 
     def apply_inverse(self, x_m: float, y_m: float) -> tuple[float, float]:
-        """Map a point from ``A`` to ``B``."""
-        c = math.cos(self.yaw_rad)
-        s = math.sin(self.yaw_rad)
-        dx = x_m - self.x_m
-        dy = y_m - self.y_m
-        return (c * dx + s * dy, -s * dx + c * dy)
+        """Map a point from ``A`` to ``B`` (:func:`transform_point_inverse`)."""
+        return transform_point_inverse(self, x_m, y_m)
 
     def apply_pose(self, pose: Pose2) -> Pose2:
-        x, y = self.apply(pose.x_m, pose.y_m)
-        return Pose2(x, y, wrap_angle(pose.yaw_rad + self.yaw_rad))
+        """Map a pose from ``B`` to ``A`` (:func:`transform_pose`)."""
+        return transform_pose(self, pose)
 
     def inverse(self) -> Transform2:
         c = math.cos(self.yaw_rad)
@@ -118,15 +116,7 @@ class Transform2(NamedTuple):
         user's virtual position, so that position stays put and only the
         virtual heading changes by ``delta_rad``.
         """
-        c = math.cos(delta_rad)
-        s = math.sin(delta_rad)
-        dx = self.x_m - pivot_x_m
-        dy = self.y_m - pivot_y_m
-        return Transform2(
-            wrap_angle(self.yaw_rad + delta_rad),
-            c * dx - s * dy + pivot_x_m,
-            s * dx + c * dy + pivot_y_m,
-        )
+        return rotate_about(self, delta_rad, pivot_x_m, pivot_y_m)
 
     def matrix4(self) -> list[list[float]]:
         """Row-major homogeneous 4x4 matrix (z up, rotation about z)."""
@@ -138,6 +128,46 @@ class Transform2(NamedTuple):
             [0.0, 0.0, 1.0, 0.0],
             [0.0, 0.0, 0.0, 1.0],
         ]
+
+
+def transform_point(T: Transform2, x_m: float, y_m: float) -> tuple[float, float]:
+    """``T.apply(x_m, y_m)``: a point from ``B`` to ``A``.
+
+    The per-tick code calls these functions rather than :class:`Transform2`'s
+    methods: compiled, a ``NamedTuple``'s method is looked up by name on each call
+    and its floats are boxed, while a function is a native call
+    (docs/architecture.md, "Compiled core")."""
+    c = math.cos(T.yaw_rad)
+    s = math.sin(T.yaw_rad)
+    return (c * x_m - s * y_m + T.x_m, s * x_m + c * y_m + T.y_m)
+
+
+def transform_point_inverse(T: Transform2, x_m: float, y_m: float) -> tuple[float, float]:
+    """``T.apply_inverse(x_m, y_m)``: a point from ``A`` to ``B``."""
+    c = math.cos(T.yaw_rad)
+    s = math.sin(T.yaw_rad)
+    dx = x_m - T.x_m
+    dy = y_m - T.y_m
+    return (c * dx + s * dy, -s * dx + c * dy)
+
+
+def transform_pose(T: Transform2, pose: Pose2) -> Pose2:
+    """``T.apply_pose(pose)``: a pose from ``B`` to ``A``."""
+    x, y = transform_point(T, pose.x_m, pose.y_m)
+    return Pose2(x, y, wrap_angle(pose.yaw_rad + T.yaw_rad))
+
+
+def rotate_about(T: Transform2, delta_rad: float, pivot_x_m: float, pivot_y_m: float) -> Transform2:
+    """``T.rotated_about(delta_rad, pivot_x_m, pivot_y_m)``."""
+    c = math.cos(delta_rad)
+    s = math.sin(delta_rad)
+    dx = T.x_m - pivot_x_m
+    dy = T.y_m - pivot_y_m
+    return Transform2(
+        wrap_angle(T.yaw_rad + delta_rad),
+        c * dx - s * dy + pivot_x_m,
+        s * dx + c * dy + pivot_y_m,
+    )
 
 
 def wxyz_from_yaw(yaw_rad: float) -> tuple[float, float, float, float]:

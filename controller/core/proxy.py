@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from typing import Final
 
-from controller.core.frames import Transform2
+from controller.core.frames import Transform2, transform_point_inverse
 from controller.core.params import Params
 from controller.core.room import Room
 from controller.core.values import Value
@@ -68,7 +68,7 @@ def robot_target(
     bound); ``rc_error_m``, the robot's distance from ``r*``, sets the leash
     reach (:func:`leash_reach_m`).
     """
-    rx, ry = T_VP.apply_inverse(dog_x_m, dog_y_m)
+    rx, ry = transform_point_inverse(T_VP, dog_x_m, dog_y_m)
     gx, gy = rx, ry
     if leashed:
         if heading_rad is not None:

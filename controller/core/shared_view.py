@@ -26,7 +26,7 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
-from controller.core.frames import Pose2, Transform2, wrap_angle
+from controller.core.frames import Pose2, Transform2, transform_point, wrap_angle
 
 __all__ = [
     "AVATAR",
@@ -82,7 +82,7 @@ def shown_body(
     """A body at ``pose_P`` moving at ``(vx_mps, vy_mps)`` (frame P) as a viewer whose
     redirection is ``T_VP`` is shown it: position through ``T_VP``, yaw and velocity
     rotated by ``T_VP.yaw_rad`` (a velocity has no translation)."""
-    x, y = T_VP.apply(pose_P.x_m, pose_P.y_m)
+    x, y = transform_point(T_VP, pose_P.x_m, pose_P.y_m)
     c = math.cos(T_VP.yaw_rad)
     s = math.sin(T_VP.yaw_rad)
     return ShownBody(

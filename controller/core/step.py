@@ -62,7 +62,15 @@ from controller.core.drive import (
     keep_inside,
 )
 from controller.core.events import EV_BIP, EV_ERROR, EV_RESET_END, EV_RESET_START, Event
-from controller.core.frames import Pose2, Transform2, wrap_angle
+from controller.core.frames import (
+    Pose2,
+    Transform2,
+    rotate_about,
+    transform_point,
+    transform_point_inverse,
+    transform_pose,
+    wrap_angle,
+)
 from controller.core.leash import SLACK, LeashForce, leash_force, max_stretch_m
 from controller.core.params import Params
 from controller.core.proxy import keep_apart, leash_reach_m, robot_target
@@ -390,7 +398,7 @@ def step(
                     others.users_xy,
                 )
             )
-            ux, uy = T.apply(x, y)
+            ux, uy = transform_point(T, x, y)
             place = {
                 "x_m": x,
                 "y_m": y,
@@ -469,9 +477,9 @@ def step(
                 T.yaw_rad, T.x_m + gain * (c * dx - s * dy), T.y_m + gain * (s * dx + c * dy)
             )
     if injected != 0.0:
-        ux, uy = T.apply(x, y)
-        T = T.rotated_about(injected, ux, uy)
-    user_V = T.apply_pose(user)
+        ux, uy = transform_point(T, x, y)
+        T = rotate_about(T, injected, ux, uy)
+    user_V = transform_pose(T, user)
 
     dog = state.dog
     drive_state = state.drive
@@ -510,7 +518,7 @@ def step(
                 state.reset is not None and reset is None,
                 (trigger.vx_mps, trigger.vy_mps),
                 state.world.wheel_separation_m,
-                None if robot is None else robot.xy,
+                None if robot is None else (robot.x_m, robot.y_m),
             ),
             dog,
         )
@@ -524,15 +532,15 @@ def step(
         leashed = obj.leashed
         rc_now = math.nan
         if robot is not None:
-            sx, sy = T.apply_inverse(dog.x_m, dog.y_m)
+            sx, sy = transform_point_inverse(T, dog.x_m, dog.y_m)
             rc_now = math.hypot(robot.x_m - sx, robot.y_m - sy)
         walking = math.hypot(trigger.vx_mps, trigger.vy_mps) >= params.movement_threshold_mps
         target = robot_target(
             T,
             dog.x_m,
             dog.y_m,
-            hand.xy,
-            user.xy,
+            (hand.x_m, hand.y_m),
+            (user.x_m, user.y_m),
             room,
             params,
             leashed,
@@ -553,13 +561,13 @@ def step(
                 clearance,
                 room,
                 params.robot_room_margin_m,
-                user.xy,
+                (user.x_m, user.y_m),
                 params.robot_min_user_distance_m,
             )
         # Out of every walker's way, its own user's too (controller/core/clearance.py).
         goal_xy = clear_of_walkers(
             goal_xy,
-            robot.xy if robot is not None else None,
+            (robot.x_m, robot.y_m) if robot is not None else None,
             _robot_velocity(robot, drive_state),
             _walkers(user, trigger, reset, others, params.movement_threshold_mps),
             Corridor(
@@ -570,7 +578,7 @@ def step(
             GoalLimits(
                 room,
                 params.robot_room_margin_m,
-                hand.xy if leashed else None,
+                (hand.x_m, hand.y_m) if leashed else None,
                 leash_reach_m(params, rc_now),
             ),
         )
@@ -638,7 +646,7 @@ def step(
                 command = keep_clear(
                     command,
                     robot,
-                    (user.xy, *others.users_xy),
+                    ((user.x_m, user.y_m), *others.users_xy),
                     robot_model.radius_m + USER_RADIUS_M,
                     others.robots_xy,
                     clearance,

@@ -69,7 +69,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Final
 
-from controller.core.frames import Pose2, Transform2, wrap_angle
+from controller.core.frames import Pose2, Transform2, transform_point, wrap_angle
 from controller.core.resets import ResetState
 from controller.core.shared_view import AVATAR, ShownBody
 from controller.core.values import Value
@@ -428,7 +428,7 @@ class Participant:
         if self.arrived:
             return self._integrate(dt_s, 0.0, 0.0)
 
-        vx, vy = T_VP.apply(self.x_m, self.y_m)
+        vx, vy = transform_point(T_VP, self.x_m, self.y_m)
         wx, wy = self.waypoints[self.index]
         if math.hypot(wx - vx, wy - vy) < m.waypoint_radius_m:
             self.index += 1
