@@ -18,12 +18,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from controller.core.events import EV_DOG_MODE, EV_GUIDANCE, Event
-from controller.core.frames import Pose2, Transform2, wrap_angle
+from controller.core.frames import (
+    Pose2,
+    Transform2,
+    transform_point,
+    transform_point_inverse,
+    transform_pose,
+    within_disc,
+    wrap_angle,
+)
 from controller.core.params import Params
 from controller.core.stages import ObjectInput, ObjectState, ObjectUpdate
+from controller.core.values import Value
 
 __all__ = [
     "DISTRACT",
@@ -107,7 +116,7 @@ def centre_side_m(user_P: Pose2, centre_xy: tuple[float, float], offset_m: float
     return abs(offset_m) * share
 
 
-class RobotLimits(NamedTuple):
+class RobotLimits(Value):
     """What the dog may do in frame P so the robot can be where it is.
 
     ``speed_mps``: the dog's top speed (a share of the robot's, the rest is the
@@ -117,10 +126,20 @@ class RobotLimits(NamedTuple):
     (both wheels within their limit).
     """
 
-    speed_mps: float
-    accel_mps2: float
-    wheel_speed_mps: float
-    wheel_separation_m: float
+    _fields = ("speed_mps", "accel_mps2", "wheel_speed_mps", "wheel_separation_m")
+    __slots__ = _fields
+    speed_mps: Final[float]
+    accel_mps2: Final[float]
+    wheel_speed_mps: Final[float]
+    wheel_separation_m: Final[float]
+
+    def __init__(
+        self, speed_mps: float, accel_mps2: float, wheel_speed_mps: float, wheel_separation_m: float
+    ) -> None:
+        self.speed_mps = speed_mps
+        self.accel_mps2 = accel_mps2
+        self.wheel_speed_mps = wheel_speed_mps
+        self.wheel_separation_m = wheel_separation_m
 
     def turn_rate_rad_s(self, speed_mps: float) -> float:
         """Largest turn rate (rad/s) a differential drive has at ``speed_mps``."""
@@ -137,13 +156,21 @@ def robot_limits(params: Params, wheel_separation_m: float) -> RobotLimits:
     )
 
 
-class PaceState(NamedTuple):
+class PaceState(Value):
     """The dog's motion in frame P: position (m), heading (rad), speed (m/s)."""
 
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    speed_mps: float
+    _fields = ("x_m", "y_m", "yaw_rad", "speed_mps")
+    __slots__ = _fields
+    x_m: Final[float]
+    y_m: Final[float]
+    yaw_rad: Final[float]
+    speed_mps: Final[float]
+
+    def __init__(self, x_m: float, y_m: float, yaw_rad: float, speed_mps: float) -> None:
+        self.x_m = x_m
+        self.y_m = y_m
+        self.yaw_rad = yaw_rad
+        self.speed_mps = speed_mps
 
 
 PACE_TURN_GAIN_PER_S = 4.0
@@ -211,7 +238,7 @@ def choose_distract_goal(
     ``goal_clearance_m`` away from it. Ray queries go to the city's mesh
     (trimesh), at the dog's height.
     """
-    ux, uy = T_VP.apply(*user_P_xy)
+    ux, uy = transform_point(T_VP, *user_P_xy)
     px = center_P_xy[0] - user_P_xy[0]
     py = center_P_xy[1] - user_P_xy[1]
     c = math.cos(T_VP.yaw_rad)
@@ -281,13 +308,9 @@ def held_to(
     point_xy: tuple[float, float], anchor_xy: tuple[float, float], gap_m: float
 ) -> tuple[float, float]:
     """``point_xy`` moved straight toward ``anchor_xy`` until it is at most ``gap_m``
-    from it (unchanged when already that near; m, any one frame)."""
-    dx = point_xy[0] - anchor_xy[0]
-    dy = point_xy[1] - anchor_xy[1]
-    d = math.hypot(dx, dy)
-    if d <= gap_m:
-        return point_xy
-    return (anchor_xy[0] + dx * gap_m / d, anchor_xy[1] + dy * gap_m / d)
+    from it (unchanged when already that near; m, any one frame):
+    :func:`~controller.core.frames.within_disc`."""
+    return within_disc(point_xy[0], point_xy[1], anchor_xy[0], anchor_xy[1], gap_m)
 
 
 class DogMemory(NamedTuple):
@@ -339,7 +362,7 @@ class Dog:
         side = None
         if params.dog_side == "centre":
             side = centre_side_m(user, ctx.room.center_xy, params.dog_side_offset_m)
-        return follow_target(ctx.T_VP.apply_pose(user), params, side)
+        return follow_target(transform_pose(ctx.T_VP, user), params, side)
 
     @staticmethod
     def _goal(ctx: ObjectInput) -> tuple[DistractGoal, DogMemory]:
@@ -349,7 +372,7 @@ class Dog:
         )
         held = None
         if ctx.params.distract_goal_frame == "P":
-            held = ctx.T_VP.apply_inverse(goal.x_m, goal.y_m)
+            held = transform_point_inverse(ctx.T_VP, goal.x_m, goal.y_m)
         return goal, DogMemory(None, held)
 
     def _mode(
@@ -427,7 +450,7 @@ class Dog:
             )
             return dog, fx, fy, (event,)
         if memory.goal_P is not None:
-            tx, ty = ctx.T_VP.apply(*memory.goal_P)
+            tx, ty = transform_point(ctx.T_VP, *memory.goal_P)
             return dog, tx, ty, ()
         return dog, dog.target_x_m, dog.target_y_m, ()
 
@@ -444,21 +467,21 @@ class Dog:
         if not params.companion_within_robot_limits:
             moved = move_dog(dog, tx, ty, params, ctx.dt_s)
             if robot is not None:
-                px, py = held_to(T.apply_inverse(moved.x_m, moved.y_m), robot, gap)
-                hx, hy = T.apply(px, py)
+                px, py = held_to(transform_point_inverse(T, moved.x_m, moved.y_m), robot, gap)
+                hx, hy = transform_point(T, px, py)
                 moved = moved._replace(x_m=hx, y_m=hy)
             return moved._replace(memory=memory._replace(pace=None))
         pace = memory.pace
         if pace is None:
-            px, py = T.apply_inverse(dog.x_m, dog.y_m)
+            px, py = transform_point_inverse(T, dog.x_m, dog.y_m)
             pace = PaceState(px, py, wrap_angle(dog.yaw_rad - T.yaw_rad), dog.speed_mps)
-        ptx, pty = T.apply_inverse(tx, ty)
+        ptx, pty = transform_point_inverse(T, tx, ty)
         limits = robot_limits(params, ctx.wheel_separation_m)
         pace = move_within_limits(pace, ptx, pty, limits, ctx.dt_s)
         if robot is not None:
             px, py = held_to((pace.x_m, pace.y_m), robot, gap)
-            pace = pace._replace(x_m=px, y_m=py)
-        x, y = T.apply(pace.x_m, pace.y_m)
+            pace = PaceState(px, py, pace.yaw_rad, pace.speed_mps)
+        x, y = transform_point(T, pace.x_m, pace.y_m)
         return ObjectState(
             x,
             y,
