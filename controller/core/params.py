@@ -792,6 +792,27 @@ class Params:
         doc="A robot's goal is kept this far from users other than its own: they do not "
         "see it (it is not in their virtual world), so it keeps out of their way.",
     )
+    robot_other_user_side_m: float = param(
+        3.0,
+        label="Robot behind its user from others within (m)",
+        unit="m",
+        group="agents",
+        lo=0.0,
+        hi=6.0,
+        step=0.1,
+        doc="While another user is within this of a robot's own user (centre to centre), "
+        "the robot's goal is kept on its own user's far side from them (no nearer to them "
+        "along the line between the two users than its own user is), so the robot, and "
+        "its path when the leash drags it after its user, is never between the two. "
+        "robot_other_user_distance_m acts only within 1 m of the other user, too late "
+        "for a robot at the leash's end (1.75 m) whose user walks away at twice its "
+        "speed: in session 6 that dragged 9 robots into the other user (lab-6x6, two "
+        "users, seeds 1..10). 3.0 m: a robot within the leash's maximum stretch of its "
+        "user's hand (1.75 m) touches someone within 0.41 m of it, 2.16 m from the user, "
+        "plus the 0.8 m two walkers close in about 0.3 s; 2.0 m was too late (17 robots "
+        "into the other user over seeds 1..10) and 2.5 m drew more walkers into their own "
+        "robot (10). 0 turns it off.",
+    )
     robot_clearance_m: float = param(
         0.2,
         label="Robot clearance (m)",

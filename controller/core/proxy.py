@@ -25,7 +25,14 @@ from controller.core.frames import Transform2
 from controller.core.params import Params
 from controller.core.room import Room
 
-__all__ = ["ProxyTarget", "keep_apart", "leash_reach_m", "robot_target", "within_bearing"]
+__all__ = [
+    "ProxyTarget",
+    "behind_own_user",
+    "keep_apart",
+    "leash_reach_m",
+    "robot_target",
+    "within_bearing",
+]
 
 DEG = math.pi / 180.0
 
@@ -173,4 +180,41 @@ def keep_apart(
                     else:
                         gx, gy = px + limit, py
         gx, gy = room.clamp_inside(gx, gy, margin_m)
+    return (gx, gy)
+
+
+def behind_own_user(
+    goal_xy: tuple[float, float],
+    user_xy: tuple[float, float],
+    others_xy: tuple[tuple[float, float], ...],
+    range_m: float,
+) -> tuple[float, float]:
+    """A robot's goal (frame P) kept on its own user's far side from other users.
+
+    For each other user within ``range_m`` of the robot's own user (centre to
+    centre), a goal nearer to them than the own user along the line between
+    the two users is moved back along that line onto the line through the own
+    user square to it: the goal is then at least as far from that other user as
+    the own user is. A leashed robot there, and the hand's path it is dragged
+    along, stay on the own user's side. Users farther than ``range_m``, a goal
+    already behind, and ``range_m`` 0 leave the goal as it is. Several users near
+    are taken in turn, twice, so a goal between two of them settles.
+    """
+    if range_m <= 0.0 or not others_xy:
+        return goal_xy
+    ux, uy = user_xy
+    gx, gy = goal_xy
+    for _ in range(2):
+        for ox, oy in others_xy:
+            nx = ox - ux
+            ny = oy - uy
+            d = math.hypot(nx, ny)
+            if d >= range_m or d < 1e-9:
+                continue
+            nx /= d
+            ny /= d
+            ahead = (gx - ux) * nx + (gy - uy) * ny
+            if ahead > 0.0:
+                gx -= ahead * nx
+                gy -= ahead * ny
     return (gx, gy)

@@ -65,7 +65,7 @@ from controller.core.events import EV_BIP, EV_ERROR, EV_RESET_END, EV_RESET_STAR
 from controller.core.frames import Pose2, Transform2, wrap_angle
 from controller.core.leash import SLACK, LeashForce, leash_force, max_stretch_m
 from controller.core.params import Params
-from controller.core.proxy import keep_apart, leash_reach_m, robot_target
+from controller.core.proxy import behind_own_user, keep_apart, leash_reach_m, robot_target
 from controller.core.redirection import INJECT_NONE
 from controller.core.room import Room
 from controller.core.stages import (
@@ -545,6 +545,10 @@ def step(
         robot_model = stages.robot
         clearance = 2.0 * robot_model.radius_m + params.robot_clearance_m
         if others.users_xy or others.robots_xy:
+            if leashed:
+                goal_xy = behind_own_user(
+                    goal_xy, user.xy, others.users_xy, params.robot_other_user_side_m
+                )
             goal_xy = keep_apart(
                 goal_xy,
                 others.users_xy,

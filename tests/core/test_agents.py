@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from controller.core.drive import DriveCommand, keep_clear
 from controller.core.frames import Pose2, Transform2
 from controller.core.params import Params
-from controller.core.proxy import keep_apart
+from controller.core.proxy import behind_own_user, keep_apart
 from controller.core.room import room_from_dict
 from controller.core.step import Inputs, World, initial_state, step, step_agents
 
@@ -132,6 +132,53 @@ def test_a_goal_is_kept_off_one_other_robot(goal, other):
     g = keep_apart(goal, (), 0.45, (other,), 0.52, ROOM, 0.3)
     if ROOM.signed_distance(*other) > 0.3 + 0.52 + 0.52:  # room enough around it to step aside
         assert math.dist(g, other) >= 0.52 - 1e-6
+
+
+@settings(max_examples=300, deadline=None)
+@given(goal=xy, user=xy, other=xy)
+def test_a_goal_kept_behind_its_user_is_no_nearer_the_other_user(goal, user, other):
+    g = behind_own_user(goal, user, (other,), 3.0)
+    near = 1e-9 < math.dist(user, other) < 3.0
+    if near:
+        assert math.dist(g, other) >= math.dist(user, other) - 1e-9
+    d = max(math.dist(user, other), 1e-300)
+    ahead = (
+        (goal[0] - user[0]) * (other[0] - user[0]) + (goal[1] - user[1]) * (other[1] - user[1])
+    ) / d
+    if not near or ahead <= 1e-9:
+        assert math.dist(g, goal) <= 1e-9  # far users, goals already behind: as they are
+    else:
+        # Moved straight back along the line between the users, onto the user's square line.
+        cross = (g[0] - goal[0]) * (other[1] - user[1]) - (g[1] - goal[1]) * (other[0] - user[0])
+        assert cross == pytest.approx(0.0, abs=1e-9)
+
+
+def test_behind_own_user_off_or_alone_leaves_the_goal():
+    assert behind_own_user((1.0, 0.0), (0.0, 0.0), ((2.0, 0.0),), 0.0) == (1.0, 0.0)
+    assert behind_own_user((1.0, 0.0), (0.0, 0.0), (), 3.0) == (1.0, 0.0)
+    assert behind_own_user((1.0, 0.5), (0.0, 0.0), ((2.0, 0.0),), 3.0) == (0.0, 0.5)
+
+
+@pytest.mark.parametrize("side_m", [0.0, 3.0])
+def test_a_robot_facing_another_user_is_sent_behind_its_own(side_m):
+    # u1 at (-1.2, 0) faces u2 at (1.2, 0), 2.4 m away; u1's robot, and the dog held to it,
+    # are ahead of u1, toward u2.
+    params = Params().updated({"redirector": "none", "robot_other_user_side_m": side_m})
+    states = (
+        initial_state(World(ROOM, _City()), user_id="u1"),
+        initial_state(World(ROOM, _City()), user_id="u2"),
+    )
+    u1, u2 = Pose2(-1.2, 0.0, 0.0), Pose2(1.2, 0.0, math.pi)
+    r1, r2 = Pose2(-0.5, 0.1, 0.0), Pose2(1.2, 0.5, math.pi)
+    for i in range(5):
+        inputs = (Inputs(i * DT, u1, robot=r1), Inputs(i * DT, u2, robot=r2))
+        states, outs = step_agents(states, inputs, params, DT)
+    goal = outs[0].robot_goal_xy
+    if side_m > 0.0:
+        assert goal[0] <= u1.x_m + 1e-9
+        assert math.dist(goal, u2.xy) >= math.dist(u1.xy, u2.xy) - 1e-9
+    else:  # session 6: the goal stays ahead, between the two users
+        assert goal[0] > u1.x_m + 0.2
 
 
 def test_keep_clear_stops_forward_motion_toward_another_robot():
