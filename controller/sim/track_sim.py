@@ -6,10 +6,12 @@ controller (``ahg run`` with ``[robot] port = "mqtt"``): a
 :meth:`TrackSim.tick` and their poses published on ``tracking/hmd``,
 ``tracking/leash`` and ``tracking/robot`` (QoS 0, Unix timestamps); the car
 obeys ``robot/drive`` (with the firmware's 250 ms watchdog); the participant
-follows the redirection (``vr/redirection``, including resets) and feels the
-leash, whose force is computed here from the simulated hand and car (it is
-physics, not a message). The participant stands still until ``state`` says a
-session runs; ``start_session`` asks for one on ``cmd/session``.
+follows the redirection (``vr/redirection``, including resets), sees its dog
+where the renderer draws it (``vr/dog``: it walks with it, round it and after
+a distracting one, as in ``ahg sim``) and feels the leash, whose force is
+computed here from the simulated hand and car (it is physics, not a message).
+The participant stands still until ``state`` says a session runs;
+``start_session`` asks for one on ``cmd/session``.
 
 The command (``controller/commands/track_sim.py``) and the soak harness
 (``controller/soak/harness.py``) drive it; it imports no runtime.
@@ -23,30 +25,68 @@ import math
 import time
 from typing import Any
 
+from controller.core.companion import DISTRACT, FOLLOW
 from controller.core.frames import Pose2, Transform2
 from controller.core.leash import SLACK, LeashForce, leash_force
 from controller.core.resets import ResetState
+from controller.core.stages import ObjectState
 from controller.core.step import Outputs
 from controller.io.bus import Bus, BusMessage
 from controller.io.payloads import Topics, encode_pose
 from controller.sim.session import MAX_USERS, SessionConfig, SimWorld, start_poses
 
-__all__ = ["HAND_HEIGHT_M", "HMD_HEIGHT_M", "TrackSim"]
+__all__ = ["DOG_MODES", "HAND_HEIGHT_M", "HMD_HEIGHT_M", "TrackSim", "decode_dog"]
 
 log = logging.getLogger("ahg.track_sim")
 
 HMD_HEIGHT_M = 1.7
 HAND_HEIGHT_M = 1.0
+DOG_MODES = frozenset({FOLLOW, DISTRACT})
+"""The ``mode`` values of a ``vr/dog`` payload (docs/mqtt.md)."""
 
 
 def _seen(
-    T_VP: Transform2, reset: ResetState | None, leash: LeashForce, user_V: Pose2 | None
+    T_VP: Transform2,
+    reset: ResetState | None,
+    leash: LeashForce,
+    user_V: Pose2 | None,
+    dog: ObjectState | None = None,
 ) -> Outputs:
     """The part of the controller's outputs the simulated bodies react to, as real
     :class:`Outputs` (the compiled ``SimWorld.sense`` reads its fields by position, so a
-    shorter look-alike tuple fails there). No dog: this participant is not fed
-    ``vr/dog`` and does not see it (docs/participant-model.md)."""
-    return Outputs(0.0, T_VP, None, user_V, 0.0, 0, math.nan, reset, None, (), leash=leash)
+    shorter look-alike tuple fails there): the redirection, the reset, the leash and
+    the dog (frame V, from ``vr/dog``)."""
+    return Outputs(0.0, T_VP, None, user_V, 0.0, 0, math.nan, reset, None, (), dog=dog, leash=leash)
+
+
+def decode_dog(body: dict[str, Any]) -> ObjectState | None:
+    """A ``vr/dog`` payload (docs/mqtt.md) as the :class:`ObjectState` the participant
+    sees (frame V; ``None`` for ``present: false``). A payload without a finite position,
+    yaw or speed, or with an unknown mode, raises ``ValueError`` naming the field."""
+    if not body.get("present"):
+        return None
+    try:
+        x_m, y_m = (float(v) for v in body["position"][:2])
+        yaw_rad = float(body["yaw_rad"])
+        speed_mps = float(body["speed_mps"])
+        mode = str(body["mode"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(
+            f"vr/dog: position, yaw_rad, speed_mps or mode unreadable: {exc!r}"
+        ) from None
+    for name, value in (("position", x_m), ("position", y_m), ("yaw_rad", yaw_rad)):
+        if not math.isfinite(value):
+            raise ValueError(f"vr/dog: {name} must be finite, got {value!r}")
+    if not (math.isfinite(speed_mps) and speed_mps >= 0.0):
+        raise ValueError(f"vr/dog: speed_mps must be finite and >= 0, got {speed_mps!r}")
+    if mode not in DOG_MODES:
+        raise ValueError(f"vr/dog: mode must be one of {sorted(DOG_MODES)}, got {mode!r}")
+    target = body.get("target")
+    tx_m, ty_m = (float(target[0]), float(target[1])) if target else (x_m, y_m)
+    goal = body.get("goal") or {}
+    return ObjectState(
+        x_m, y_m, yaw_rad, speed_mps, mode, 0.0, tx_m, ty_m, goal.get("name"), goal.get("kind")
+    )
 
 
 class TrackSim:
@@ -88,6 +128,7 @@ class TrackSim:
         self.participant = participant
         self.T_VP = self.world.start_T_VP
         self.reset: ResetState | None = None
+        self.dog: ObjectState | None = None
         self.leash = SLACK
         self.running = False
         self.session_acked = False
@@ -106,9 +147,11 @@ class TrackSim:
             "participant_path_m": 0.0,
             "session_seen_running": False,
             "resets_seen": 0,
+            "dogs_received": 0,
         }
         t = self.topics
         bus.subscribe(t.redirection, self._on_redirection)
+        bus.subscribe(t.dog, self._on_dog)
         bus.subscribe(t.robot_drive, self._on_drive)
         bus.subscribe(self.room_topics.state, self._on_state)
         bus.subscribe(self.room_topics.ack, self._on_ack, qos=1)
@@ -137,6 +180,12 @@ class TrackSim:
                 0.0,
                 r["manual"],
             )
+
+    def _on_dog(self, message: BusMessage) -> None:
+        # A bad payload raises before anything changes: the last good dog stays (the bus
+        # logs the error and counts it in its health).
+        self.dog = decode_dog(json.loads(message.payload))
+        self.figures["dogs_received"] += 1
 
     def _on_drive(self, message: BusMessage) -> None:
         body = json.loads(message.payload)
@@ -178,7 +227,7 @@ class TrackSim:
             self._request_session(now_s)
         world = self.world
         user_V = None
-        seen = _seen(self.T_VP, self.reset, self.leash, user_V)
+        seen = _seen(self.T_VP, self.reset, self.leash, user_V, self.dog)
         before = world.participant.pose
         robot_before = world.robot.state if world.robot is not None else None
         sample = world.sense(dt, seen if self.running else None)
@@ -213,7 +262,8 @@ class TrackSim:
                 s.x_m - robot_before.x_m, s.y_m - robot_before.y_m
             )
         if self.running:
-            world.observe(_seen(self.T_VP, self.reset, self.leash, self.T_VP.apply_pose(hmd)))
+            user_V = self.T_VP.apply_pose(hmd)
+            world.observe(_seen(self.T_VP, self.reset, self.leash, user_V, self.dog))
 
     def _request_session(self, now_s: float) -> None:
         self._last_request_s = now_s
