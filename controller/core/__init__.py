@@ -83,7 +83,22 @@ def is_compiled(module: ModuleType) -> bool:
     return isinstance(loader, importlib.machinery.ExtensionFileLoader)
 
 
-REASON = pure_reason()
+def group_pure_reason(
+    core_dir: Path = _DIR, sim_dir: Path = _DIR.parent / "sim", pure_env: str | None = None
+) -> str:
+    """Why the core's ``.py`` files run: its own :func:`pure_reason`, or the
+    simulator's. Both packages are one mypyc group (setup.py), and the simulator's
+    value classes derive from the core's compiled ``values.Value``: a pure simulator
+    beside a compiled core fails at import (an interpreted class cannot inherit from a
+    compiled one), so an edited simulator source runs both pure."""
+    own = pure_reason(core_dir, pure_env)
+    if own:
+        return own
+    sim = pure_reason(sim_dir, pure_env)
+    return f"the simulator runs pure: {sim}" if sim else ""
+
+
+REASON = group_pure_reason()
 """Why this package's ``.py`` files run (``""``: the compiled modules do)."""
 run_pure_when(REASON, __name__, _DIR)
 

@@ -6,7 +6,9 @@ modules run while every source in this package's ``_compiled.json`` is
 unchanged, ``AHG_PURE`` is unset, and the core runs compiled too. The last
 because both packages are one mypyc group: a compiled simulator calls the
 compiled core's functions directly, not through the modules the core's own
-check picked. :func:`build_info` says which runs, and why.
+check picked; and the other way round, a stale source here runs the core pure
+as well (its value classes derive from the core's compiled ``values.Value``).
+:func:`build_info` says which runs, and why.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from controller.core import is_compiled, pure_reason, run_pure_when
 _DIR = Path(__file__).resolve().parent
 
 REASON = pure_reason(_DIR) or (f"the core runs pure: {CORE_REASON}" if CORE_REASON else "")
+# (An edited source here runs the core pure too: controller.core.group_pure_reason.)
 """Why this package's ``.py`` files run (``""``: the compiled modules do)."""
 run_pure_when(REASON, __name__, _DIR)
 

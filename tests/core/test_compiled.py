@@ -18,7 +18,7 @@ import pytest
 
 import controller.core
 import controller.sim
-from controller.core import pure_reason
+from controller.core import group_pure_reason, pure_reason
 
 SESSION = textwrap.dedent(
     """
@@ -105,6 +105,28 @@ def test_an_edited_or_missing_source_runs_pure(tmp_path: Path) -> None:
     assert pure_reason(tmp_path, "").startswith("step.py changed since it was compiled")
     source.unlink()
     assert pure_reason(tmp_path, "") == "step.py is missing"
+
+
+def test_an_edited_simulator_source_runs_the_core_pure_too(tmp_path: Path) -> None:
+    """The simulator's value classes derive from the core's compiled Value: a pure
+    simulator beside a compiled core would fail at import, so its stale stamp runs
+    both pure."""
+    for name in ("core", "sim"):
+        folder = tmp_path / name
+        folder.mkdir()
+        source = folder / "m.py"
+        source.write_text("x = 1\n")
+        digest = hashlib.sha256(source.read_bytes()).hexdigest()
+        (folder / "_compiled.json").write_text(json.dumps({"m.py": digest}))
+    core, sim = tmp_path / "core", tmp_path / "sim"
+    assert group_pure_reason(core, sim, "") == ""
+    (sim / "m.py").write_text("x = 2\n")
+    assert group_pure_reason(core, sim, "").startswith(
+        "the simulator runs pure: m.py changed since it was compiled"
+    )
+    (core / "m.py").write_text("x = 2\n")
+    assert group_pure_reason(core, sim, "").startswith("m.py changed since it was compiled")
+    assert group_pure_reason(core, sim, "1") == "AHG_PURE is set"
 
 
 @pytest.mark.slow
