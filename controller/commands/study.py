@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -67,6 +68,7 @@ def run_and_report(args: argparse.Namespace) -> dict[str, Any]:
     """Run the study and its report; returns figures for ``ahg bench study``."""
     from controller.core.errors import InputError
     from controller.study.analysis import (
+        import_report_modules,
         render_report,
         table_one,
         table_one_json,
@@ -79,9 +81,22 @@ def run_and_report(args: argparse.Namespace) -> dict[str, Any]:
     start = time.perf_counter()
     out = Path(args.out)
     specs = plan_study(args.participants, args.seed, out, room=args.room, city=args.city)
-    rows = run_study(
-        specs, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress
+    # The report's imports (~1.2 CPU-s) run here while the workers simulate, not after.
+    imports = threading.Thread(
+        target=import_report_modules,
+        kwargs={"figures": not args.no_figures},
+        name="report imports",
+        daemon=True,
     )
+    rows = run_study(
+        specs,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        on_started=imports.start,
+    )
+    if imports.ident is not None:
+        imports.join()
     sessions_done = time.perf_counter()
     write_report(rows, out, figures=not args.no_figures)
     wall = time.perf_counter() - start

@@ -47,6 +47,7 @@ __all__ = [
     "Describe",
     "TableOne",
     "UTest",
+    "import_report_modules",
     "mann_whitney",
     "render_report",
     "sessions_csv",
@@ -126,6 +127,24 @@ class TableOne:
 
     conditions: Mapping[str, ConditionSummary]
     tests: Mapping[str, UTest | None]
+
+
+def import_report_modules(*, figures: bool = True) -> None:
+    """Import what :func:`write_report` imports on first use: ``scipy.stats`` (Table I's
+    U test) and, with ``figures``, matplotlib's Agg ``Figure``. On the 2-core
+    machine that is about 0.8 + 0.4 CPU-s, more than the report's own work, so
+    ``ahg study`` runs this on a thread while its workers simulate (an
+    ImportError is left for the report itself to raise)."""
+    try:
+        import scipy.stats  # noqa: F401
+
+        if figures:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.figure
+    except ImportError:
+        pass
 
 
 def _values(rows: Sequence[SessionRow], key: str) -> list[float]:

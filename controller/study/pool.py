@@ -69,6 +69,7 @@ def map_pool(
     initargs: tuple[Any, ...] = (),
     progress: str | None = None,
     scheduler: str | None = None,
+    on_started: Callable[[], Any] | None = None,
 ) -> list[R]:
     """``[fn(x) for x in items]`` on a pool started once; results in input order.
 
@@ -76,6 +77,10 @@ def map_pool(
     ``initializer(*initargs)``: once per worker (once in total with ``fork``).
     ``progress``: label of a progress bar on stderr (``None``: no bar).
     ``scheduler``: a Dask scheduler address instead of local processes.
+    ``on_started()``: called in this process once the items are submitted to
+    the pool's workers (local: after every worker has forked, so a thread it
+    starts is not copied into them), e.g. to prepare this process's next step
+    while it would only wait; not called when the items run in this process.
     An exception raised by ``fn`` propagates (the first one, after the pool
     is shut down).
     """
@@ -85,7 +90,7 @@ def map_pool(
     bar = progress_bar(len(items), progress)
     try:
         if scheduler is not None:
-            return _map_dask(fn, items, scheduler, initializer, initargs, bar)
+            return _map_dask(fn, items, scheduler, initializer, initargs, bar, on_started)
         n_workers = workers if workers is not None else default_workers()
         if n_workers <= 1 or len(items) <= 1:
             if initializer is not None:
@@ -112,6 +117,8 @@ def map_pool(
             futures: dict[Future[R], int] = {
                 pool.submit(fn, item): i for i, item in enumerate(items)
             }
+            if on_started is not None:  # with fork, the first submit forked every worker
+                on_started()
             for future in as_completed(futures):
                 out[futures[future]] = future.result()
                 if bar is not None:
@@ -129,9 +136,17 @@ def map_local(
     workers: int | None = None,
     progress: str | None = None,
     initializer: Callable[[], Any] | None = None,
+    on_started: Callable[[], Any] | None = None,
 ) -> list[R]:
     """:func:`map_pool` on local processes (the older name, kept for callers)."""
-    return map_pool(fn, items, workers=workers, progress=progress, initializer=initializer)
+    return map_pool(
+        fn,
+        items,
+        workers=workers,
+        progress=progress,
+        initializer=initializer,
+        on_started=on_started,
+    )
 
 
 def _map_dask(
@@ -141,6 +156,7 @@ def _map_dask(
     initializer: Callable[..., Any] | None,
     initargs: tuple[Any, ...],
     bar: Any,
+    on_started: Callable[[], Any] | None = None,
 ) -> list[R]:
     from dask.distributed import Client
     from dask.distributed import as_completed as dask_completed
@@ -150,6 +166,8 @@ def _map_dask(
         if initializer is not None:
             client.run(initializer, *initargs)  # once on every worker
         futures = client.map(fn, items, pure=False)
+        if on_started is not None:
+            on_started()
         index = {f.key: i for i, f in enumerate(futures)}
         for future in dask_completed(futures):  # type: ignore[no-untyped-call]
             out[index[future.key]] = future.result()

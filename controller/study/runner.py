@@ -28,7 +28,7 @@ from __future__ import annotations
 import functools
 import os
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -146,7 +146,10 @@ def _run_spec_remote(spec: SessionSpec) -> tuple[SessionRow, bytes]:
 
 
 def _map_dask(
-    specs: Sequence[SessionSpec], scheduler: str, progress: str | None
+    specs: Sequence[SessionSpec],
+    scheduler: str,
+    progress: str | None,
+    on_started: Callable[[], Any] | None = None,
 ) -> list[SessionRow]:
     from dask.distributed import Client
     from dask.distributed import as_completed as dask_completed
@@ -156,6 +159,8 @@ def _map_dask(
     try:
         with Client(scheduler, timeout="10s") as client:  # type: ignore[no-untyped-call]
             futures = client.map(_run_spec_remote, list(specs), pure=False)
+            if on_started is not None:
+                on_started()
             index = {f.key: i for i, f in enumerate(futures)}
             for future in dask_completed(futures):  # type: ignore[no-untyped-call]
                 row, data = future.result()
@@ -180,13 +185,18 @@ def run_study(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = True,
+    on_started: Callable[[], Any] | None = None,
 ) -> list[SessionRow]:
-    """Run (and record) every session; rows in the order of ``specs``."""
+    """Run (and record) every session; rows in the order of ``specs``.
+
+    ``on_started()`` runs in this process once the sessions are submitted to
+    workers (see :func:`~controller.study.pool.map_pool`), not when they run here.
+    """
     label = "sessions" if progress else None
     for spec in specs:
         Path(spec.path).parent.mkdir(parents=True, exist_ok=True)
     if scheduler is not None:
-        return _map_dask(specs, scheduler, label)
+        return _map_dask(specs, scheduler, label, on_started)
     worlds = tuple(sorted({(s.room, s.city) for s in specs}))
     return map_local(
         run_spec,
@@ -194,6 +204,7 @@ def run_study(
         workers=workers,
         progress=label,
         initializer=functools.partial(_preload, worlds),
+        on_started=on_started,
     )
 
 

@@ -53,3 +53,27 @@ def test_bad_worker_count() -> None:
     with pytest.raises(ValueError, match="workers must be at least 1"):
         map_pool(_work, [1], workers=0)
     assert default_workers() >= 1
+
+
+def _seen_started(x: int) -> tuple[int, object]:
+    return x, _LOADED.get("started")
+
+
+def test_on_started_runs_once_here_after_the_workers_started() -> None:
+    _LOADED.clear()
+    calls: list[int] = []
+
+    def started() -> None:
+        calls.append(os.getpid())
+        _LOADED["started"] = True  # set in this process only
+
+    out = map_pool(_seen_started, list(range(8)), workers=2, on_started=started)
+    assert calls == [os.getpid()]
+    # The workers existed before the hook ran, so none of them sees what it set.
+    assert out == [(x, None) for x in range(8)]
+
+
+def test_on_started_not_called_when_items_run_here() -> None:
+    calls: list[int] = []
+    assert map_pool(_work, [1, 2], workers=1, on_started=lambda: calls.append(1))[0][0] == 1
+    assert calls == []
