@@ -74,6 +74,7 @@ import json
 import math
 import os
 import queue
+import struct
 import threading
 import time
 from array import array
@@ -89,8 +90,10 @@ except ImportError:  # not POSIX: no locking, recover() trusts the caller
     fcntl = None  # type: ignore[assignment]
 
 import numpy as np
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -797,20 +800,80 @@ class Recording:
         return 0 if t is None else len(t)
 
 
-def _iter_messages(path: Path, stream: IO[bytes]) -> tuple[list[tuple[str, Message]], bool]:
-    """All (topic, message) in file order, and whether the file was truncated."""
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+"""A Message record's fixed part: channel id, sequence, log time, publish time (22 bytes)."""
+_RECORD_LENGTH = struct.Struct("<Q")
+VIZ_TOPICS = frozenset({"/tf", "/state"})
+"""The Foxglove channels: derived from the ticks for viewing, never read back."""
+
+
+def _chunk_messages(
+    stream: IO[bytes], summary: Any, skip: frozenset[str], out: list[tuple[str, Message]]
+) -> int:
+    """Append every message of the indexed chunks in file order (as ``mcap``'s
+    ``iter_messages(log_time_order=False)`` yields them) except those on ``skip``
+    topics, which are counted but not built; returns the count of all messages.
+
+    mcap's reader builds a record object per message through a byte stream, which
+    was a third of reading a study recording; 9 in 10 of its messages are the
+    ``/tf`` and ``/state`` that a reader of the ticks skips. Raises on anything
+    it does not know (the caller then reads with mcap's own stream reader)."""
+    topics = {cid: channel.topic for cid, channel in summary.channels.items()}
+    wanted = {cid for cid, topic in topics.items() if topic not in skip}
+    count = 0
+    unpack_head = _MESSAGE_HEAD.unpack_from
+    unpack_length = _RECORD_LENGTH.unpack_from
+    for index in summary.chunk_indexes:
+        stream.seek(index.chunk_start_offset + 1 + 8)
+        chunk = Chunk.read(ReadDataStream(stream))
+        if chunk.compression == "zstd":
+            data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        elif chunk.compression == "":
+            data = chunk.data
+        else:
+            raise ValueError(f"chunk compression {chunk.compression!r}")
+        if len(data) != chunk.uncompressed_size:
+            raise ValueError("chunk size differs from its header")
+        pos = 0
+        end = len(data)
+        while pos < end:
+            opcode = data[pos]
+            (length,) = unpack_length(data, pos + 1)
+            body = pos + 9
+            pos = body + length
+            if pos > end:
+                raise ValueError("record runs past its chunk")
+            if opcode != _MESSAGE_OPCODE:
+                continue
+            count += 1
+            channel_id, sequence, log_time, publish_time = unpack_head(data, body)
+            if channel_id not in topics:
+                raise ValueError(f"message on unknown channel {channel_id}")
+            if channel_id in wanted:
+                payload = data[body + 22 : pos]
+                message = Message(channel_id, log_time, payload, publish_time, sequence)
+                out.append((topics[channel_id], message))
+    return count
+
+
+def _iter_messages(
+    path: Path, stream: IO[bytes], skip: frozenset[str] = frozenset()
+) -> tuple[list[tuple[str, Message]], bool, int]:
+    """All (topic, message) in file order but those on ``skip`` topics, whether the
+    file was truncated, and the count of all its messages (skipped ones included)."""
     out: list[tuple[str, Message]] = []
     try:
         reader = make_reader(stream)
         summary = reader.get_summary()
         if summary is not None and summary.statistics is not None:
-            for _schema, channel, message in reader.iter_messages(log_time_order=False):
-                out.append((channel.topic, message))
-            return out, False
+            count = _chunk_messages(stream, summary, skip, out)
+            return out, False, count
     except Exception:  # no usable summary: stream instead
         pass
     # No summary (or an unreadable one): stream from the start, stop at the first bad record.
     out = []
+    count = 0
     stream.seek(0)
     channels: dict[int, str] = {}
     truncated = True
@@ -821,11 +884,13 @@ def _iter_messages(path: Path, stream: IO[bytes]) -> tuple[list[tuple[str, Messa
             elif isinstance(record, Message):
                 topic = channels.get(record.channel_id)
                 if topic is not None:
-                    out.append((topic, record))
+                    count += 1
+                    if topic not in skip:
+                        out.append((topic, record))
         truncated = False
     except Exception:  # any failure mid-stream: the tail is incomplete
         truncated = True
-    return out, truncated
+    return out, truncated, count
 
 
 def read_recording(path: str | os.PathLike[str]) -> Recording:
@@ -844,7 +909,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         if magic != MCAP_MAGIC:
             raise RecordingError(f"{p}: not an MCAP recording (bad magic bytes)")
         stream.seek(0)
-        messages, truncated = _iter_messages(p, stream)
+        messages, truncated, message_count = _iter_messages(p, stream, VIZ_TOPICS)
     session: Mapping[str, Any] | None = None
     batches: dict[str, list[dict[str, np.ndarray]]] = {g: [] for g in GROUPS}
     events: list[Mapping[str, Any]] = []
@@ -856,8 +921,6 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
             group = topic[len("/ticks/") :]
             if group in batches:
                 batches[group].append(_decode_batch(p, topic, message))
-        elif topic in ("/tf", "/state"):
-            continue
         else:
             payload = json.loads(message.data)
             if topic == "/events":
@@ -891,7 +954,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         tuple(questionnaires),
         end,
         truncated,
-        len(messages),
+        message_count,
     )
 
 

@@ -19,10 +19,12 @@ from controller import __version__
 from controller.core.city import load_city
 from controller.core.params import Params
 from controller.core.room import load_room
+from controller.io import recorder as recorder_module
 from controller.io.recorder import (
     COLUMNS,
     EXACT,
     GROUPS,
+    VIZ_TOPICS,
     Recorder,
     RecordingError,
     append_messages,
@@ -142,6 +144,33 @@ def test_file_opens_with_the_mcap_reader_and_foxglove_shapes(tmp_path, assets):
     q = t_vp["rotation"]
     assert math.isclose(2 * math.atan2(q["z"], q["w"]), first.T_VP.yaw_rad, abs_tol=1e-3)
     assert math.isclose(t_vp["translation"]["x"], first.T_VP.x_m, abs_tol=1e-3)
+
+
+def test_own_chunk_reader_yields_what_the_mcap_reader_yields(tmp_path, assets):
+    session, ticks = _ticks(assets, seconds=3.0)
+    path = tmp_path / "s.mcap"
+    # A flush every tick: many chunks, each with its own records.
+    with Recorder(path, session_info(session, "P1"), threaded=False, flush_period_s=0.0) as rec:
+        for inputs, out in ticks:
+            rec.tick(inputs, out, session.config.dt_s)
+
+    def fields(topic, m):
+        return (topic, m.channel_id, m.sequence, m.log_time, m.publish_time, bytes(m.data))
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert len(reader.get_summary().chunk_indexes) > 10
+        expected = [fields(c.topic, m) for _, c, m in reader.iter_messages(log_time_order=False)]
+    with open(path, "rb") as f:
+        every, truncated, count = recorder_module._iter_messages(path, f)
+    assert not truncated and count == len(expected)
+    assert [fields(t, m) for t, m in every] == expected
+    with open(path, "rb") as f:
+        kept, _, count = recorder_module._iter_messages(path, f, VIZ_TOPICS)
+    assert count == len(expected)
+    assert [fields(t, m) for t, m in kept] == [e for e in expected if e[0] not in VIZ_TOPICS]
+    assert len(kept) < len(expected)
+    assert read_recording(path).message_count == len(expected)
 
 
 def test_truncated_tails_read_back_a_prefix(tmp_path, assets):
