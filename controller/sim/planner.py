@@ -16,9 +16,12 @@ numpy dilation by the disc of cells within ``clearance_m`` (the same cells
 as scipy's exact Euclidean distance transform thresholded at
 ``clearance_m``; a test compares them), the nearest-free-cell transform is
 computed (with scipy) only when a route starts or ends off the free cells,
-and the Dijkstra search for the city's own task goal is kept in the cache
-(controller/core/city_cache.py), keyed by the free grid's bytes and the
-scipy version, so a session on a known city does not import scipy at all.
+and both it and the Dijkstra search for the city's own task goal are kept in
+the cache (controller/core/city_cache.py), keyed by the free grid's bytes and
+the scipy version, so a session on a known city does not import scipy at all
+(a walker pushed against a façade replans from the kept transform: before it
+was kept, a quarter of a study's sessions imported scipy's ndimage for it,
+~0.3 CPU-s in each worker).
 Other goals (``--task explore``) run the search, and import scipy, when asked.
 """
 
@@ -220,10 +223,21 @@ class RoutePlanner:
         """For every cell, the nearest free cell (a walker pushed against a façade plans
         from the pavement next to it): rows and columns, computed once."""
         if self._nearest is None:
+            key = city_cache.digest(self._grid_key, "nearest free cells")
+            shape = self._grid.free.shape
+            stored = city_cache.read_arrays("route", key)
+            if stored is not None:
+                rows, cols = stored.get("nearest_iy"), stored.get("nearest_ix")
+                if rows is not None and cols is not None and rows.shape == cols.shape == shape:
+                    self._nearest = (rows, cols)
+                    return self._nearest
             from scipy import ndimage
 
             _, nearest = ndimage.distance_transform_edt(~self._grid.free, return_indices=True)
             self._nearest = (nearest[0], nearest[1])
+            city_cache.write_arrays(
+                "route", key, {"nearest_iy": nearest[0], "nearest_ix": nearest[1]}
+            )
         return self._nearest
 
     def in_obstacle(self, x_m: float, y_m: float) -> bool:

@@ -152,3 +152,32 @@ def test_a_torn_kept_search_is_searched_again(cache: Path, own_city: Path) -> No
     (route,) = cache.glob("route-*")
     route.write_bytes(route.read_bytes()[:100])
     assert RoutePlanner(city).plan(task.start_xy, task.goal_xy) == fresh
+
+
+def test_the_planner_keeps_the_nearest_free_cell_transform(
+    cache: Path, own_city: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    city = load_city(own_city)
+    planner = RoutePlanner(city)
+    blocked = np.argwhere(~planner._grid.free)
+    iy, ix = (int(v) for v in blocked[len(blocked) // 2])
+    fresh = planner._nearest_free(*planner.center(ix, iy), "start")
+    kept = planner._nearest_cells()
+    assert len(list(cache.glob("route-*"))) == 1
+
+    from scipy import ndimage
+
+    def refuse(*_: object, **__: object) -> None:
+        raise AssertionError("computed although the cache holds the transform")
+
+    monkeypatch.setattr(ndimage, "distance_transform_edt", refuse)
+    again = RoutePlanner(load_city(own_city))
+    assert again._nearest_free(*planner.center(ix, iy), "start") == fresh
+    for a, b in zip(again._nearest_cells(), kept, strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert a.dtype == b.dtype
+    # A torn entry is computed again.
+    (entry,) = cache.glob("route-*")
+    entry.write_bytes(entry.read_bytes()[:100])
+    with pytest.raises(AssertionError, match="computed"):
+        RoutePlanner(city)._nearest_cells()
