@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 from pathlib import Path
 
 from controller.commands.arguments import positive_int
@@ -41,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     """Bad files and paths are named one line each on stderr and skipped; the exit
     status is 2 at the end if there was any (or if no session could be read)."""
     from controller.io.recorder import RecordingError, find_recordings
-    from controller.study.analysis import render_report, write_report
+    from controller.study.analysis import import_report_modules, render_report, write_report
     from controller.study.sessions import summarize_each
 
     problems: list[str] = []
@@ -51,7 +52,18 @@ def run(args: argparse.Namespace) -> int:
             paths += find_recordings([given])
         except RecordingError as exc:
             problems.append(str(exc))
-    rows, bad = summarize_each(paths, workers=args.workers, progress=len(paths) > 4)
+    # The report's imports (scipy.stats, matplotlib: ~1.2 CPU-s) while the workers read.
+    imports = threading.Thread(
+        target=import_report_modules,
+        kwargs={"figures": args.out is not None and not args.no_figures},
+        name="report imports",
+        daemon=True,
+    )
+    rows, bad = summarize_each(
+        paths, workers=args.workers, progress=len(paths) > 4, on_started=imports.start
+    )
+    if imports.ident is not None:
+        imports.join()
     problems += bad
     for problem in problems:
         print(f"ahg report: error: {problem}", file=sys.stderr)

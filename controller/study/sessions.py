@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -265,15 +265,21 @@ def summarize_many(
 
 
 def summarize_each(
-    paths: Sequence[str | os.PathLike[str]], *, workers: int | None = None, progress: bool = False
+    paths: Sequence[str | os.PathLike[str]],
+    *,
+    workers: int | None = None,
+    progress: bool = False,
+    on_started: Callable[[], Any] | None = None,
 ) -> tuple[list[SessionRow], list[str]]:
     """Like :func:`summarize_many`, going on past bad files: (the rows of the good ones,
-    in the order given; one problem line per bad one)."""
+    in the order given; one problem line per bad one). ``on_started``: see
+    :func:`~controller.study.pool.map_pool`."""
     results = map_local(
         summarize_or_problem,
         [Path(p) for p in paths],
         workers=workers,
         progress="reading recordings" if progress else None,
+        on_started=on_started,
     )
     rows = [r for r in results if not isinstance(r, str)]
     return rows, [r for r in results if isinstance(r, str)]
