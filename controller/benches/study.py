@@ -9,10 +9,11 @@ temporary folder and prints:
   interpreter's start-up and imports before it are excluded; they add ~1 s);
 - ``participant_seconds_per_wall_second``: ``sim_seconds / wall_seconds``;
 - ``sessions_wall_seconds`` (simulate, record, read back: in the pool) and
-  ``report_wall_seconds`` (tables and figures, in this process);
+  ``report_wall_seconds`` (tables and figures, in this process; their imports,
+  scipy.stats and matplotlib, run on a thread during the sessions);
 - ``cpu_seconds``: CPU time of this process and its workers since start-up, to
   tell a slow study from a busy machine (wall ~ cpu / cores when idle);
-- ``workers``: local processes used. The goal is 20 sessions in 15 s on 2 cores.
+- ``workers``: local processes used. The goal (issue 14) is 20 sessions in 8 s on 2 cores.
 """
 
 from __future__ import annotations
