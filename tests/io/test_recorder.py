@@ -146,11 +146,13 @@ def test_file_opens_with_the_mcap_reader_and_foxglove_shapes(tmp_path, assets):
     assert math.isclose(t_vp["translation"]["x"], first.T_VP.x_m, abs_tol=1e-3)
 
 
-def test_own_chunk_reader_yields_what_the_mcap_reader_yields(tmp_path, assets):
+@pytest.mark.parametrize("compression", ["zstd", "none", "lz4"])  # lz4: mcap's stream reader
+def test_own_chunk_reader_yields_what_the_mcap_reader_yields(tmp_path, assets, compression):
     session, ticks = _ticks(assets, seconds=3.0)
     path = tmp_path / "s.mcap"
+    info = session_info(session, "P1")
     # A flush every tick: many chunks, each with its own records.
-    with Recorder(path, session_info(session, "P1"), threaded=False, flush_period_s=0.0) as rec:
+    with Recorder(path, info, threaded=False, flush_period_s=0.0, compression=compression) as rec:
         for inputs, out in ticks:
             rec.tick(inputs, out, session.config.dt_s)
 
