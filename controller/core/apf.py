@@ -44,6 +44,7 @@ import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
+from controller.core.mathfns import hypot, isfinite
 from controller.core.params import Params
 from controller.core.redirection import INJECT_CURVATURE, INJECT_NONE, INJECT_ROTATION
 from controller.core.room import Room
@@ -115,7 +116,7 @@ def _nearest_on_ring(
         bx, by = ring[(i + 1) % len(ring)]
         ex = bx - ax
         ey = by - ay
-        px, py = _nearest_on_segment(x, y, ax, ay, ex, ey, math.hypot(ex, ey))
+        px, py = _nearest_on_segment(x, y, ax, ay, ex, ey, hypot(ex, ey))
         d2 = (px - x) ** 2 + (py - y) ** 2
         if d2 < best_d2:
             best, best_d2 = (px, py), d2
@@ -149,8 +150,8 @@ def thomas_gradient(
         inv3 = d2**-1.5
         gx += dx * inv3
         gy += dy * inv3
-    norm = math.hypot(gx, gy)
-    if norm == 0.0 or not math.isfinite(norm):
+    norm = hypot(gx, gy)
+    if norm == 0.0 or not isfinite(norm):
         return (0.0, 0.0)
     return (gx / norm, gy / norm)
 
@@ -205,7 +206,7 @@ def messinger_force(
         for ox, oy, oyaw in others:
             dx = x_m - ox
             dy = y_m - oy
-            d = math.hypot(dx, dy)
+            d = hypot(dx, dy)
             if d <= 0.0:
                 continue
             cos1 = -(hx * dx + hy * dy) / d  # my heading vs. the line to the other
@@ -214,8 +215,8 @@ def messinger_force(
             scale = k / (d * d**MESSINGER_GAMMA)
             fx += dx * scale
             fy += dy * scale
-    norm = math.hypot(fx, fy)
-    if norm == 0.0 or not math.isfinite(norm):
+    norm = hypot(fx, fy)
+    if norm == 0.0 or not isfinite(norm):
         return (0.0, 0.0)
     return (fx / norm, fy / norm)
 

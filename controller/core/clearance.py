@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 from typing import Final
 
+from controller.core.mathfns import hypot
 from controller.core.room import Room
 from controller.core.values import Value
 
@@ -149,7 +150,7 @@ def corridor_velocity(
     robot waits beside the way a user is about to walk, not in it. Without a
     heading (another user standing) no corridor: ``(0, 0)``, the body only.
     """
-    speed = math.hypot(vx_mps, vy_mps)
+    speed = hypot(vx_mps, vy_mps)
     if speed >= min_speed_mps and speed > 0.0:
         scale = max(speed, WALK_SPEED_MPS) / speed
         return (vx_mps * scale, vy_mps * scale)
@@ -164,9 +165,9 @@ def in_corridor(point_xy: tuple[float, float], walker: Walker, corridor: Corrido
     half = corridor.half_width_m
     dx = point_xy[0] - walker.x_m
     dy = point_xy[1] - walker.y_m
-    speed = math.hypot(walker.vx_mps, walker.vy_mps)
+    speed = hypot(walker.vx_mps, walker.vy_mps)
     if speed < corridor.min_speed_mps or corridor.horizon_s <= 0.0:
-        return math.hypot(dx, dy) < half
+        return hypot(dx, dy) < half
     ex = walker.vx_mps / speed
     ey = walker.vy_mps / speed
     along = ex * dx + ey * dy
@@ -178,8 +179,8 @@ def in_corridor(point_xy: tuple[float, float], walker: Walker, corridor: Corrido
         return True
     # The rounded ends: the body now and at the horizon.
     if along <= -half:
-        return math.hypot(dx, dy) < half
-    return math.hypot(along - length, lateral) < half
+        return hypot(dx, dy) < half
+    return hypot(along - length, lateral) < half
 
 
 def crosses_walker(
@@ -190,7 +191,7 @@ def crosses_walker(
 ) -> bool:
     """Whether the straight way from ``robot_xy`` to ``goal_xy`` (both outside the
     corridor) crosses ``walker``'s path in front of them, within the corridor."""
-    speed = math.hypot(walker.vx_mps, walker.vy_mps)
+    speed = hypot(walker.vx_mps, walker.vy_mps)
     if speed < corridor.min_speed_mps or corridor.horizon_s <= 0.0:
         return _through_body(robot_xy, goal_xy, walker, corridor.half_width_m)
     ex = walker.vx_mps / speed
@@ -241,7 +242,7 @@ def _round_body(
     from the robot to the goal that the robot passes: it goes round, tick by tick."""
     sx = goal_xy[0] - robot_xy[0]
     sy = goal_xy[1] - robot_xy[1]
-    length = math.hypot(sx, sy)
+    length = hypot(sx, sy)
     nx = -sy / length
     ny = sx / length
     side = nx * (robot_xy[0] - walker.x_m) + ny * (robot_xy[1] - walker.y_m)
@@ -297,17 +298,17 @@ def _aside(
     half = corridor.half_width_m
     gx = goal_xy[0] - walker.x_m
     gy = goal_xy[1] - walker.y_m
-    speed = math.hypot(walker.vx_mps, walker.vy_mps)
+    speed = hypot(walker.vx_mps, walker.vy_mps)
     if speed < corridor.min_speed_mps or corridor.horizon_s <= 0.0:
         # A body only: radially out of its disc (the leash reaches it: the hand is
         # at the body); a goal beyond the body goes round it on the robot's side.
         if not inside and robot_xy is not None:
             return _round_body(robot_xy, goal_xy, walker, half, limits)
-        d = math.hypot(gx, gy)
+        d = hypot(gx, gy)
         if d < 1e-9 and robot_xy is not None:
             gx = robot_xy[0] - walker.x_m
             gy = robot_xy[1] - walker.y_m
-            d = math.hypot(gx, gy)
+            d = hypot(gx, gy)
         if d < 1e-9:
             gx, gy, d = 1.0, 0.0, 1.0
         scale = half * (1.0 + 1e-6) / d

@@ -30,6 +30,7 @@ from controller.core.frames import (
     within_disc,
     wrap_angle,
 )
+from controller.core.mathfns import atan2, hypot
 from controller.core.params import Params
 from controller.core.stages import ObjectInput, ObjectState, ObjectUpdate
 from controller.core.values import Value
@@ -198,10 +199,10 @@ def move_within_limits(
     """
     dx = target_x_m - pace.x_m
     dy = target_y_m - pace.y_m
-    d = math.hypot(dx, dy)
+    d = hypot(dx, dy)
     speed = pace.speed_mps
     yaw = pace.yaw_rad
-    bearing = wrap_angle(math.atan2(dy, dx) - yaw) if d > 1e-6 else 0.0
+    bearing = wrap_angle(atan2(dy, dx) - yaw) if d > 1e-6 else 0.0
     wanted = 0.0
     if d >= 0.02 and abs(bearing) < PACE_TURN_FIRST_RAD:
         wanted = min(limits.speed_mps, math.sqrt(2.0 * limits.accel_mps2 * d)) * math.cos(bearing)
@@ -245,19 +246,19 @@ def choose_distract_goal(
     s = math.sin(T_VP.yaw_rad)
     vx = c * px - s * py
     vy = s * px + c * py
-    length = math.hypot(vx, vy)
+    length = hypot(vx, vy)
     ex, ey = ux + vx, uy + vy
     snap = params.goal_snap_radius_m
     candidates = []
     for goal in city.goals:  # type: ignore[attr-defined]
-        d = math.hypot(goal.x_m - ex, goal.y_m - ey)
+        d = hypot(goal.x_m - ex, goal.y_m - ey)
         if d <= snap:
             candidates.append((d, goal))
     candidates.sort(key=lambda item: item[0])
     for _, goal in candidates:
         gx = goal.x_m - ux
         gy = goal.y_m - uy
-        gd = math.hypot(gx, gy)
+        gd = hypot(gx, gy)
         if gd < 1e-6 or city.ray_free_distance(ux, uy, gx, gy, gd) >= gd - 0.3:  # type: ignore[attr-defined]
             return DistractGoal(float(goal.x_m), float(goal.y_m), "object", goal.name, goal.kind)
     if length < 1e-6:
@@ -275,7 +276,7 @@ def move_dog(
     """Move toward the target within the dog's speed and acceleration limits."""
     dx = target_x_m - dog.x_m
     dy = target_y_m - dog.y_m
-    d = math.hypot(dx, dy)
+    d = hypot(dx, dy)
     accel = params.dog_accel_mps2
     # Fastest speed from which the dog can still stop at the target.
     wanted = min(params.dog_speed_mps, math.sqrt(2.0 * accel * d))
@@ -287,7 +288,7 @@ def move_dog(
     if d > 1e-9:
         x = dog.x_m + dx / d * travel
         y = dog.y_m + dy / d * travel
-        yaw = math.atan2(dy, dx) if travel > 1e-4 else dog.yaw_rad
+        yaw = atan2(dy, dx) if travel > 1e-4 else dog.yaw_rad
     else:
         x, y, yaw = dog.x_m, dog.y_m, dog.yaw_rad
     return DogState(
@@ -429,7 +430,7 @@ class Dog:
             memory = memory._replace(goal_P=held.goal_P)
             dog = dog._replace(goal_name=goal.name, goal_kind=goal.kind, memory=memory)
         # Distracting: back to follow once at the goal (or given up) and the user is safe.
-        arrived = math.hypot(dog.target_x_m - dog.x_m, dog.target_y_m - dog.y_m) < ARRIVE_M
+        arrived = hypot(dog.target_x_m - dog.x_m, dog.target_y_m - dog.y_m) < ARRIVE_M
         if (
             not ctx.resetting
             and not ctx.guidance_wanted

@@ -29,6 +29,7 @@ import math
 from typing import Final
 
 from controller.core.frames import Pose2, within_disc, wrap_angle
+from controller.core.mathfns import atan2, hypot
 from controller.core.params import Params
 from controller.core.values import Value
 
@@ -204,7 +205,7 @@ def _update_bias(
     span = state.window_s + dt_s
     if span < BIAS_WINDOW_S:
         return (bias, yaw0, pred, path, span, state.window_x0_m, state.window_y0_m)
-    moved = math.hypot(pose.x_m - state.window_x0_m, pose.y_m - state.window_y0_m)
+    moved = hypot(pose.x_m - state.window_x0_m, pose.y_m - state.window_y0_m)
     if moved >= 0.5 * path:
         # Otherwise the robot was held back (by the leash, a wall, a hand): the wheels did
         # not move it as commanded, so this window says nothing about wheel bias.
@@ -237,12 +238,12 @@ def goal_velocity(
         return (0.0, 0.0)
     dx = goal_xy[0] - state.goal_x_m
     dy = goal_xy[1] - state.goal_y_m
-    if math.hypot(dx, dy) > GOAL_JUMP_M:
+    if hypot(dx, dy) > GOAL_JUMP_M:
         return (0.0, 0.0)
     alpha = 1.0 - math.exp(-dt_s / GOAL_VELOCITY_TAU_S)
     vx = state.goal_vx_mps + alpha * (dx / dt_s - state.goal_vx_mps)
     vy = state.goal_vy_mps + alpha * (dy / dt_s - state.goal_vy_mps)
-    speed = math.hypot(vx, vy)
+    speed = hypot(vx, vy)
     if speed > max_speed_mps:
         vx *= max_speed_mps / speed
         vy *= max_speed_mps / speed
@@ -278,7 +279,7 @@ def drive_step(
         aim_x += gvx * delay
         aim_y += gvy * delay
         feedforward = max(0.0, c * gvx + s * gvy)
-        moving_goal = math.hypot(gvx, gvy) > GOAL_MOVING_MPS
+        moving_goal = hypot(gvx, gvy) > GOAL_MOVING_MPS
     dx = aim_x - pose.x_m
     dy = aim_y - pose.y_m
     x = c * dx + s * dy
@@ -298,7 +299,7 @@ def drive_step(
     if holding:
         left = right = 0.0
     else:
-        bearing = math.atan2(y, x)
+        bearing = atan2(y, x)
         if abs(bearing) > params.robot_turn_in_place_deg * DEG:
             in_place = True
             omega = math.copysign(min(2.0 * v_max / b, TURN_GAIN_PER_S * abs(bearing)), bearing)
@@ -421,10 +422,10 @@ def keep_clear(
     py = pose.y_m + reach * math.sin(pose.yaw_rad)
     for points, limit in ((users_xy, user_distance_m), (robots_xy, robot_distance_m)):
         for ox, oy in points:
-            now = math.hypot(pose.x_m - ox, pose.y_m - oy)
+            now = hypot(pose.x_m - ox, pose.y_m - oy)
             if now - abs(reach) >= limit:
                 continue
-            ahead = math.hypot(px - ox, py - oy)
+            ahead = hypot(px - ox, py - oy)
             if ahead < limit and ahead < now:
                 half = 0.5 * (command.right_mps - command.left_mps)
                 return DriveCommand(-half, half, 0.0, True)
@@ -534,7 +535,7 @@ def _smallest_gap(
         along = _travel_m(v0_mps, v_mps, accel_mps2, t - delay_s) if t > delay_s else 0.0
         rx, ry = _tethered(pose.x_m + along * c, pose.y_m + along * s, tether, t)
         for m in movers:
-            d = math.hypot(m.x_m + m.vx_mps * t - rx, m.y_m + m.vy_mps * t - ry) - m.distance_m
+            d = hypot(m.x_m + m.vx_mps * t - rx, m.y_m + m.vy_mps * t - ry) - m.distance_m
             gap = min(gap, d)
     along = (
         _travel_m(v0_mps, v_mps, accel_mps2, horizon_s - delay_s) if horizon_s > delay_s else 0.0
@@ -554,7 +555,7 @@ def _smallest_gap(
         wy = m.vy_mps - vy
         w2 = wx * wx + wy * wy
         t = 0.0 if w2 < 1e-12 else min(horizon_s, max(0.0, -(px * wx + py * wy) / w2))
-        gap = min(gap, math.hypot(px + wx * t, py + wy * t) - m.distance_m)
+        gap = min(gap, hypot(px + wx * t, py + wy * t) - m.distance_m)
     return gap
 
 
@@ -611,12 +612,12 @@ def evade(
         return command
     reach = max_speed_mps * horizon_s
     if tether is not None:  # it may also be dragged at the hand's pace
-        reach += math.hypot(tether.vx_mps, tether.vy_mps) * horizon_s
+        reach += hypot(tether.vx_mps, tether.vy_mps) * horizon_s
     near = tuple(
         m
         for m in movers
-        if math.hypot(m.x_m - pose.x_m, m.y_m - pose.y_m)
-        < m.distance_m + reach + math.hypot(m.vx_mps, m.vy_mps) * horizon_s
+        if hypot(m.x_m - pose.x_m, m.y_m - pose.y_m)
+        < m.distance_m + reach + hypot(m.vx_mps, m.vy_mps) * horizon_s
     )
     if not near:
         return command

@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from controller.core.mathfns import atan2, hypot
+
 __all__ = [
     "Pose2",
     "Transform2",
@@ -49,7 +51,7 @@ def within_disc(
     predicted robot dragged by the leash at its maximum)."""
     dx = x_m - centre_x_m
     dy = y_m - centre_y_m
-    d = math.hypot(dx, dy)
+    d = hypot(dx, dy)
     if d <= radius_m:
         return x_m, y_m
     return centre_x_m + dx * radius_m / d, centre_y_m + dy * radius_m / d
@@ -182,4 +184,4 @@ def yaw_from_wxyz(w: float, x: float, y: float, z: float) -> float:
     This is the heading of the rotated +x axis projected on the floor, which
     is what a tracked HMD's walking direction means.
     """
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

@@ -11,9 +11,9 @@ tracked positions are projected on the floor.
 
 from __future__ import annotations
 
-import math
 from typing import Final
 
+from controller.core.mathfns import hypot
 from controller.core.values import Value
 
 __all__ = ["LeashForce", "leash_force", "max_stretch_m"]
@@ -51,7 +51,7 @@ def leash_force(
     """Force the leash exerts on the hand."""
     dx = robot_x_m - hand_x_m
     dy = robot_y_m - hand_y_m
-    d = math.hypot(dx, dy)
+    d = hypot(dx, dy)
     if d <= slack_m or d == 0.0:
         return LeashForce(0.0, 0.0, 0.0, d)
     tension = min(stiffness_n_per_m * (d - slack_m), max_tension_n)

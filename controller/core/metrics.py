@@ -43,6 +43,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from controller.core.frames import wrap_angle
+from controller.core.mathfns import hypot
 from controller.core.redirection import INJECT_CURVATURE, INJECT_ROTATION
 from controller.core.step import INJECT_RESET, Outputs
 
@@ -237,9 +238,9 @@ class SessionMetrics:
             return
         moved_m = math.nan
         if self._last_P is not None and self._last_V is not None:
-            moved_m = math.hypot(user_P_x_m - self._last_P[0], user_P_y_m - self._last_P[1])
+            moved_m = hypot(user_P_x_m - self._last_P[0], user_P_y_m - self._last_P[1])
             self.physical_distance_m += moved_m
-            self.virtual_distance_m += math.hypot(
+            self.virtual_distance_m += hypot(
                 user_V_x_m - self._last_V[0], user_V_y_m - self._last_V[1]
             )
         self._last_P = (user_P_x_m, user_P_y_m)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 from controller.core.events import EV_DOG_MODE, Event
+from controller.core.mathfns import hypot
 from controller.core.params import stage_param
 from controller.core.stages import ObjectInput, ObjectState, ObjectUpdate
 
@@ -67,7 +68,7 @@ class StaticProp:
         for goal in getattr(ctx.city, "goals", ()):
             if goal.kind != kind:
                 continue
-            d = math.hypot(goal.x_m - ux, goal.y_m - uy)
+            d = hypot(goal.x_m - ux, goal.y_m - uy)
             if state is not None and goal.name == state.goal_name:
                 held_d = d
             if d < best_d:

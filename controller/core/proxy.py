@@ -22,6 +22,7 @@ import math
 from typing import Final
 
 from controller.core.frames import Transform2, transform_point_inverse
+from controller.core.mathfns import atan2, hypot
 from controller.core.params import Params
 from controller.core.room import Room
 from controller.core.values import Value
@@ -84,12 +85,12 @@ def robot_target(
             )
         reach = leash_reach_m(params, rc_error_m)
         hx, hy = hand_xy
-        d = math.hypot(gx - hx, gy - hy)
+        d = hypot(gx - hx, gy - hy)
         if d > reach:
             gx = hx + (gx - hx) * reach / d
             gy = hy + (gy - hy) * reach / d
     ux, uy = user_xy
-    d = math.hypot(gx - ux, gy - uy)
+    d = hypot(gx - ux, gy - uy)
     near = params.robot_min_user_distance_m
     if d < near:
         if d > 1e-9:
@@ -120,11 +121,11 @@ def within_bearing(
     ux, uy = user_xy
     dx = goal_xy[0] - ux
     dy = goal_xy[1] - uy
-    d = math.hypot(dx, dy)
+    d = hypot(dx, dy)
     if d < 1e-9:
         return goal_xy
-    bearing = math.atan2(dy, dx) - heading_rad
-    bearing = math.atan2(math.sin(bearing), math.cos(bearing))
+    bearing = atan2(dy, dx) - heading_rad
+    bearing = atan2(math.sin(bearing), math.cos(bearing))
     if abs(bearing) <= max_bearing_rad:
         return goal_xy
     yaw = heading_rad + math.copysign(max_bearing_rad, bearing)
@@ -171,7 +172,7 @@ def keep_apart(
             for px, py in points:
                 dx = gx - px
                 dy = gy - py
-                d = math.hypot(dx, dy)
+                d = hypot(dx, dy)
                 if d < limit:
                     if d > 1e-9:
                         gx = px + dx * limit / d

@@ -22,6 +22,7 @@ import math
 from typing import Any
 
 from controller.core.frames import wrap_angle
+from controller.core.mathfns import atan2, hypot
 from controller.core.params import Params
 from controller.core.stages import RedirectInput, Redirection, Redirector
 
@@ -75,7 +76,7 @@ class SteerToCenter:
         dy = ty - y_m
         cross = hx * dy - hy * dx
         dot = hx * dx + hy * dy
-        bearing = math.atan2(abs(cross), dot)  # unsigned angle heading -> target, [0, pi]
+        bearing = atan2(abs(cross), dot)  # unsigned angle heading -> target, [0, pi]
         if bearing > params.bearing_threshold_deg * DEG:
             # Centre (nearly) behind: steer toward a temporary target off to the
             # side the centre is on (left when exactly behind), as OpenRDW does.
@@ -87,8 +88,8 @@ class SteerToCenter:
             dy = ty - y_m
             cross = hx * dy - hy * dx
             dot = hx * dx + hy * dy
-            bearing = math.atan2(abs(cross), dot)
-        distance = math.hypot(dx, dy)
+            bearing = atan2(abs(cross), dot)
+        distance = hypot(dx, dy)
         steer = 1.0 if cross >= 0.0 else -1.0  # +1: the target is to the left
 
         curvature = 0.0

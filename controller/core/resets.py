@@ -27,6 +27,7 @@ import math
 from typing import NamedTuple
 
 from controller.core.frames import TAU, wrap_angle
+from controller.core.mathfns import atan2, hypot
 from controller.core.room import Room
 from controller.core.stages import ResetInput
 
@@ -98,7 +99,7 @@ def start_reset(
     manual: bool,
 ) -> ResetState:
     """Begin a reset toward the room centre, turning the shorter way."""
-    target = math.atan2(center_xy[1] - y_m, center_xy[0] - x_m)
+    target = atan2(center_xy[1] - y_m, center_xy[0] - x_m)
     error = wrap_angle(target - yaw_rad)
     direction = 1.0 if error >= 0.0 else -1.0
     return ResetState(
@@ -162,10 +163,10 @@ def reset_heading(ctx: ResetInput) -> float:
     Where no heading is clear the preferred one stays.
     """
     if ctx.cause == "user" and ctx.away_xy is not None:
-        preferred = math.atan2(ctx.y_m - ctx.away_xy[1], ctx.x_m - ctx.away_xy[0])
+        preferred = atan2(ctx.y_m - ctx.away_xy[1], ctx.x_m - ctx.away_xy[0])
     else:
         cx, cy = ctx.room.center_xy
-        preferred = math.atan2(cy - ctx.y_m, cx - ctx.x_m)
+        preferred = atan2(cy - ctx.y_m, cx - ctx.x_m)
         if not ctx.room.convex:
             preferred = clear_of_nearest_wall(ctx.room, ctx.x_m, ctx.y_m, preferred)
     if not ctx.others_xy:
@@ -186,7 +187,7 @@ def _clear_heading(ctx: ResetInput, preferred: float) -> float:
         c = math.cos(heading)
         s = math.sin(heading)
         for ox, oy in ctx.others_xy:
-            if math.hypot(ox - x, oy - y) < limit and c * (ox - x) + s * (oy - y) > 1e-9:
+            if hypot(ox - x, oy - y) < limit and c * (ox - x) + s * (oy - y) > 1e-9:
                 return False
         # The nearest-wall trigger (the default ``reset_check``; importing the
         # every-wall one from controller.core.walls would be an import cycle).
@@ -200,8 +201,8 @@ def _clear_heading(ctx: ResetInput, preferred: float) -> float:
         k * SHARED_HEADING_STEP_RAD for k in range(1, round(math.pi / SHARED_HEADING_STEP_RAD) + 1)
     ]
     offsets += [-o for o in offsets]
-    squares = [math.atan2(wy - y, wx - x)]
-    squares += [math.atan2(oy - y, ox - x) for ox, oy in ctx.others_xy]
+    squares = [atan2(wy - y, wx - x)]
+    squares += [atan2(oy - y, ox - x) for ox, oy in ctx.others_xy]
     offsets += [
         wrap_angle(a + t - preferred) for a in squares for t in (0.5 * math.pi, -0.5 * math.pi)
     ]
@@ -229,7 +230,7 @@ def clear_of_nearest_wall(room: Room, x_m: float, y_m: float, heading_rad: float
     wx, wy, _ = room.nearest_wall_point(x_m, y_m)
     nx = wx - x_m
     ny = wy - y_m
-    norm = math.hypot(nx, ny)
+    norm = hypot(nx, ny)
     if norm < 1e-9:
         return heading_rad
     nx /= norm
@@ -244,11 +245,11 @@ def clear_of_nearest_wall(room: Room, x_m: float, y_m: float, heading_rad: float
         return heading_rad
     tx = hx - along * nx
     ty = hy - along * ny
-    tnorm = math.hypot(tx, ty)
+    tnorm = hypot(tx, ty)
     if tnorm < 1e-9:
-        return math.atan2(-ny, -nx)
+        return atan2(-ny, -nx)
     c = math.cos(RESET_CLEAR_RAD)
-    return math.atan2(ty / tnorm * c + ny * limit, tx / tnorm * c + nx * limit)
+    return atan2(ty / tnorm * c + ny * limit, tx / tnorm * c + nx * limit)
 
 
 def _start_toward(kind: str, ctx: ResetInput) -> ResetState:

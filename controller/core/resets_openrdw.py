@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 
 from controller.core.frames import TAU, wrap_angle
+from controller.core.mathfns import atan2
 from controller.core.resets import ResetState
 from controller.core.stages import ResetInput
 
@@ -77,13 +78,13 @@ def start_apf(
     hx = math.cos(yaw_rad)
     hy = math.sin(yaw_rad)
     cross = hx * fy - hy * fx
-    theta = math.atan2(abs(cross), hx * fx + hy * fy)  # unsigned, [0, pi]
+    theta = atan2(abs(cross), hx * fx + hy * fy)  # unsigned, [0, pi]
     # OpenRDW: rotate away from the side the force is on; Sign(0) counts as the
     # right (clockwise), so a force straight ahead or behind turns left.
     direction = -1.0 if cross > 0.0 else 1.0
     required = TAU - theta
     return ResetState(
-        kind, t_s, math.atan2(fy, fx), direction, required, 0.0, virtual_yaw_rad, yaw_rad, manual
+        kind, t_s, atan2(fy, fx), direction, required, 0.0, virtual_yaw_rad, yaw_rad, manual
     )
 
 

@@ -44,6 +44,7 @@ from typing import Any
 
 from controller.core.assets import resolve_asset
 from controller.core.errors import InputError
+from controller.core.mathfns import hypot
 
 __all__ = [
     "Obstacle",
@@ -185,7 +186,7 @@ class Room:
             return False
         if not self._reflex:
             return True
-        steps = int(math.hypot(bx_m - ax_m, by_m - ay_m) / 0.05)
+        steps = int(hypot(bx_m - ax_m, by_m - ay_m) / 0.05)
         for i in range(1, steps):
             f = i / steps
             if self.signed_distance(ax_m + (bx_m - ax_m) * f, ay_m + (by_m - ay_m) * f) < margin_m:
@@ -286,7 +287,7 @@ class Room:
             candidates.append((x_m + t * nx, y_m + t * ny))
         for vx, vy in circles:
             dx, dy = x_m - vx, y_m - vy
-            r = math.hypot(dx, dy)
+            r = hypot(dx, dy)
             if r > 1e-12:
                 candidates.append((vx + m * dx / r, vy + m * dy / r))
         for a in range(len(lines)):
@@ -307,7 +308,7 @@ class Room:
             for b in range(a + 1, len(circles)):
                 bx, by = circles[b]
                 dx, dy = bx - ax, by - ay
-                dd = math.hypot(dx, dy)
+                dd = hypot(dx, dy)
                 if 1e-12 < dd <= 2.0 * m:
                     h = math.sqrt(m * m - 0.25 * dd * dd) / dd
                     mx, my = ax + 0.5 * dx, ay + 0.5 * dy

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 from controller.core.frames import Pose2, Transform2, transform_point, wrap_angle
+from controller.core.mathfns import isfinite
 
 __all__ = [
     "AVATAR",
@@ -97,12 +98,7 @@ def shown_body(
 
 
 def _finite(pose: Pose2 | None) -> bool:
-    return (
-        pose is not None
-        and math.isfinite(pose.x_m)
-        and math.isfinite(pose.y_m)
-        and math.isfinite(pose.yaw_rad)
-    )
+    return pose is not None and isfinite(pose.x_m) and isfinite(pose.y_m) and isfinite(pose.yaw_rad)
 
 
 def shown_to(

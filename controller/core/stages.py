@@ -23,12 +23,12 @@ and the user-user reset read them.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Final, NamedTuple, Protocol
 
 from controller.core.frames import Pose2, Transform2
+from controller.core.mathfns import isfinite
 from controller.core.values import Value
 from controller.core.wheels import WheelMapping  # at run time: the compiled RobotModel needs it
 
@@ -384,4 +384,4 @@ def stage_params(stage: object) -> tuple[ParamSpec, ...]:
 
 
 def finite_xy(xy: tuple[float, float]) -> bool:
-    return math.isfinite(xy[0]) and math.isfinite(xy[1])
+    return isfinite(xy[0]) and isfinite(xy[1])

@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
+from controller.core.mathfns import atan2, hypot
 from controller.core.params import Params
 from controller.core.redirection import INJECT_CURVATURE, INJECT_NONE, INJECT_ROTATION
 from controller.core.room import Room
@@ -126,11 +127,11 @@ def steer_toward(
     if magnitude < 1e-12:
         return SteerResult(0.0, INJECT_NONE, rate_rad_s)
     kind = INJECT_CURVATURE if curvature > rotation else INJECT_ROTATION
-    bearing = math.atan2(abs(cross), dot)
+    bearing = atan2(abs(cross), dot)
     damping_bearing = params.damping_bearing_deg * DEG
     if bearing <= damping_bearing:
         magnitude *= math.sin(0.5 * math.pi * bearing / damping_bearing)
-    distance = math.hypot(dx, dy)
+    distance = hypot(dx, dy)
     if distance <= params.damping_distance_m:
         magnitude *= distance / params.damping_distance_m
     proposed = -steer * magnitude / dt_s
@@ -156,7 +157,7 @@ def orbit_target(
     cx, cy = center_xy
     ux = x_m - cx
     uy = y_m - cy
-    d = math.hypot(ux, uy)
+    d = hypot(ux, uy)
     if d == 0.0:
         return (cx, cy)
     ux /= d
@@ -173,7 +174,7 @@ def orbit_target(
         ty = cy + radius_m * (s * ux + c * uy)
         vx = tx - x_m
         vy = ty - y_m
-        angle = math.atan2(abs(hx * vy - hy * vx), hx * vx + hy * vy)
+        angle = atan2(abs(hx * vy - hy * vx), hx * vx + hy * vy)
         if angle < best_angle - 1e-12:
             best = (tx, ty)
             best_angle = angle
@@ -194,7 +195,7 @@ def s2c_openrdw_target(
     dx = center_xy[0] - x_m
     dy = center_xy[1] - y_m
     cross = hx * dy - hy * dx
-    bearing = math.atan2(abs(cross), hx * dx + hy * dy)
+    bearing = atan2(abs(cross), hx * dx + hy * dy)
     if bearing < params.bearing_threshold_deg * DEG:
         return center_xy, None
     if temp_target_xy is None:

@@ -72,6 +72,7 @@ from controller.core.frames import (
     wrap_angle,
 )
 from controller.core.leash import SLACK, LeashForce, leash_force, max_stretch_m
+from controller.core.mathfns import hypot, isfinite
 from controller.core.params import Params
 from controller.core.proxy import behind_own_user, keep_apart, leash_reach_m, robot_target
 from controller.core.redirection import INJECT_NONE
@@ -280,7 +281,7 @@ def initial_state(world: World, T_VP: Transform2 | None = None, user_id: str = "
 
 
 def _finite_pose(pose: Pose2) -> bool:
-    return math.isfinite(pose.x_m) and math.isfinite(pose.y_m) and math.isfinite(pose.yaw_rad)
+    return isfinite(pose.x_m) and isfinite(pose.y_m) and isfinite(pose.yaw_rad)
 
 
 def _approaching_user(
@@ -294,7 +295,7 @@ def _approaching_user(
     for ox, oy in others_xy:
         dx = ox - x
         dy = oy - y
-        d = math.hypot(dx, dy)
+        d = hypot(dx, dy)
         if d < best_d and c * dx + s * dy > 0.0:
             best, best_d = (ox, oy), d
     return best
@@ -345,7 +346,7 @@ def step(
             state.dog,
             user_id=uid,
         )
-    if not (dt_s > 0.0 and math.isfinite(dt_s)):
+    if not (dt_s > 0.0 and isfinite(dt_s)):
         dt_s = 0.0
 
     stages = pipeline(params)
@@ -443,7 +444,7 @@ def step(
             moved = 0.0
             turned = 0.0
         else:
-            moved = math.hypot(x - previous.x_m, y - previous.y_m)
+            moved = hypot(x - previous.x_m, y - previous.y_m)
             turned = wrap_angle(yaw - previous.yaw_rad)
         decision = stages.redirector.redirect(
             RedirectInput(
@@ -494,7 +495,7 @@ def step(
         moving = (
             previous is not None
             and dt_s > 0.0
-            and math.hypot(x - previous.x_m, y - previous.y_m) > FOLLOW_MOVE_MPS * dt_s
+            and hypot(x - previous.x_m, y - previous.y_m) > FOLLOW_MOVE_MPS * dt_s
         )
         obj = stages.object_of_interest
         robot = inputs.robot
@@ -533,8 +534,8 @@ def step(
         rc_now = math.nan
         if robot is not None:
             sx, sy = transform_point_inverse(T, dog.x_m, dog.y_m)
-            rc_now = math.hypot(robot.x_m - sx, robot.y_m - sy)
-        walking = math.hypot(trigger.vx_mps, trigger.vy_mps) >= params.movement_threshold_mps
+            rc_now = hypot(robot.x_m - sx, robot.y_m - sy)
+        walking = hypot(trigger.vx_mps, trigger.vy_mps) >= params.movement_threshold_mps
         target = robot_target(
             T,
             dog.x_m,
@@ -655,7 +656,7 @@ def step(
                     others.robots_xy,
                     clearance,
                 )
-            rc_error = math.hypot(robot.x_m - r_star[0], robot.y_m - r_star[1])
+            rc_error = hypot(robot.x_m - r_star[0], robot.y_m - r_star[1])
             if leashed:
                 leash = leash_force(
                     hand.x_m,
@@ -759,7 +760,7 @@ def _robot_motion(
         return robot, (0.0, 0.0)
     dx = robot.x_m - previous.x_m
     dy = robot.y_m - previous.y_m
-    if math.hypot(dx, dy) > ROBOT_JUMP_M:
+    if hypot(dx, dy) > ROBOT_JUMP_M:
         return robot, (0.0, 0.0)
     alpha = 1.0 - math.exp(-dt_s / ROBOT_VELOCITY_TAU_S)
     vx, vy = state.robot_vxy

@@ -26,6 +26,7 @@ import math
 from collections.abc import Callable
 from typing import Final
 
+from controller.core.mathfns import hypot
 from controller.core.params import Params
 from controller.core.values import Value
 
@@ -121,7 +122,7 @@ def time_to_boundary_s(
     nearest wall), else ``inf`` (walking back in). ``signed_m``, when given, is
     ``signed_distance(x_m, y_m)`` already computed by the caller.
     """
-    speed = math.hypot(vx_mps, vy_mps)
+    speed = hypot(vx_mps, vy_mps)
     if not (speed >= min_speed_mps) or speed == 0.0:
         return math.inf
     ux = vx_mps / speed

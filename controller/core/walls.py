@@ -27,6 +27,7 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
+from controller.core.mathfns import hypot
 from controller.core.room import Room
 
 __all__ = [
@@ -66,7 +67,7 @@ def walls_of(room: Room) -> Walls:
             bx, by = ring[(i + 1) % len(ring)]
             ex = bx - ax
             ey = by - ay
-            length = math.hypot(ex, ey)
+            length = hypot(ex, ey)
             segments.append((ax, ay, ex, ey, length, -ey / length, ex / length))
             vertices.append((ax, ay))
     return Walls(tuple(segments), tuple(vertices), tuple(rings))

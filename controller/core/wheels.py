@@ -49,8 +49,9 @@ ELEGOO Smart Robot Car V4 figures (:data:`ELEGOO_V4`)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+
+from controller.core.mathfns import isfinite
 
 __all__ = [
     "COMMAND_MAX",
@@ -89,11 +90,11 @@ class WheelMapping:
     min_speed_mps: float = 0.005
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.max_wheel_speed_mps) and self.max_wheel_speed_mps > 0.0):
+        if not (isfinite(self.max_wheel_speed_mps) and self.max_wheel_speed_mps > 0.0):
             raise ValueError(f"max_wheel_speed_mps must be > 0, got {self.max_wheel_speed_mps!r}")
         if not 0.0 <= self.deadband_fraction < 1.0:
             raise ValueError(f"deadband_fraction must be in [0, 1), got {self.deadband_fraction!r}")
-        if not (math.isfinite(self.wheel_separation_m) and self.wheel_separation_m > 0.0):
+        if not (isfinite(self.wheel_separation_m) and self.wheel_separation_m > 0.0):
             raise ValueError(f"wheel_separation_m must be > 0, got {self.wheel_separation_m!r}")
 
 
@@ -107,7 +108,7 @@ def mps_to_command(speed_mps: float, mapping: WheelMapping = ELEGOO_V4) -> int:
     Non-finite speeds give 0 (stop); speeds beyond ``max_wheel_speed_mps``
     saturate at ``±COMMAND_MAX``.
     """
-    if not math.isfinite(speed_mps):
+    if not isfinite(speed_mps):
         return 0
     magnitude = abs(speed_mps)
     if magnitude < mapping.min_speed_mps:

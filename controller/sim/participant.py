@@ -70,6 +70,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Final
 
 from controller.core.frames import Pose2, Transform2, transform_point, wrap_angle
+from controller.core.mathfns import atan2, hypot
 from controller.core.resets import ResetState
 from controller.core.shared_view import AVATAR, ShownBody
 from controller.core.values import Value
@@ -430,19 +431,19 @@ class Participant:
 
         vx, vy = transform_point(T_VP, self.x_m, self.y_m)
         wx, wy = self.waypoints[self.index]
-        if math.hypot(wx - vx, wy - vy) < m.waypoint_radius_m:
+        if hypot(wx - vx, wy - vy) < m.waypoint_radius_m:
             self.index += 1
             if self.arrived:
                 return self._integrate(dt_s, 0.0, 0.0)
             wx, wy = self.waypoints[self.index]
         phi = T_VP.yaw_rad
-        desired_V = math.atan2(wy - vy, wx - vx) + self._sway
+        desired_V = atan2(wy - vy, wx - vx) + self._sway
         target_speed = m.preferred_speed_mps * (1.0 + self._speed_noise)
 
         if isinstance(seen_dog, DogPercept) and seen_dog.mode == "distract":
-            bearing_V = math.atan2(seen_dog.y_m - vy, seen_dog.x_m - vx)
+            bearing_V = atan2(seen_dog.y_m - vy, seen_dog.x_m - vx)
             in_view = abs(wrap_angle(bearing_V - (self.yaw_rad + phi))) <= m.fov_half_deg * DEG
-            near = math.hypot(seen_dog.x_m - vx, seen_dog.y_m - vy) <= m.dog_visible_m
+            near = hypot(seen_dog.x_m - vx, seen_dog.y_m - vy) <= m.dog_visible_m
             if in_view and near and m.dog_attraction > 0.0:
                 drawn = desired_V + m.dog_attraction * wrap_angle(bearing_V - desired_V)
                 if not self._blocked(vx, vy, drawn):
@@ -491,10 +492,10 @@ class Participant:
     ) -> tuple[float, float]:
         """The direction-dependent response to the leash force felt (one step late)."""
         m = self.model
-        excess = math.hypot(pull_n[0], pull_n[1]) - m.perceptible_tension_n
+        excess = hypot(pull_n[0], pull_n[1]) - m.perceptible_tension_n
         if excess <= 0.0:
             return desired_P, target_speed
-        pull_dir = math.atan2(pull_n[1], pull_n[0])
+        pull_dir = atan2(pull_n[1], pull_n[0])
         theta = wrap_angle(pull_dir - self.yaw_rad)  # the pull relative to the heading
         w = min(m.max_compliance, m.tug_compliance_per_n * excess)
         if abs(theta) > 0.5 * math.pi:  # from behind: slows, steers only by the fraction
@@ -545,7 +546,7 @@ class Participant:
         for body in shown:
             dx = body.x_m - vx
             dy = body.y_m - vy
-            d = math.hypot(dx, dy)
+            d = hypot(dx, dy)
             if body.kind == AVATAR:
                 limit = m.user_avoid_distance_m
                 # Already closer than that: only bodies touching (their original rule),
@@ -555,7 +556,7 @@ class Participant:
                 limit = near = dog_touch
             if d > d_max + limit:
                 continue
-            if abs(wrap_angle(math.atan2(dy, dx) - heading_V)) > fov:
+            if abs(wrap_angle(atan2(dy, dx) - heading_V)) > fov:
                 continue  # outside the HMD's field of view: not seen
             seen.append((body, near))
         if not seen:

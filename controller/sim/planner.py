@@ -37,6 +37,7 @@ import numpy as np
 
 from controller.core import city_cache
 from controller.core.errors import InputError
+from controller.core.mathfns import hypot
 
 __all__ = ["EXPLORE_MAX_M", "EXPLORE_MIN_M", "AheadPlanner", "PlanError", "RoutePlanner"]
 
@@ -181,7 +182,7 @@ class RoutePlanner:
                 ok &= free[y0 + dy : y1 + dy, x0:x1] & free[y0:y1, x0 + dx : x1 + dx]
             src = index[y0:y1, x0:x1][ok]
             dst = index[y0 + dy : y1 + dy, x0 + dx : x1 + dx][ok]
-            w = math.hypot(dx, dy)
+            w = hypot(dx, dy)
             rows += [src, dst]
             cols += [dst, src]
             weights += [np.full(src.size, w), np.full(src.size, w)]
@@ -402,7 +403,7 @@ class AheadPlanner(RoutePlanner):
         picked: tuple[float, float] | None = None
         with self._lock:
             for k, (goal, _) in enumerate(self._ready):
-                if EXPLORE_MIN_M <= math.hypot(goal[0] - fx, goal[1] - fy) <= EXPLORE_MAX_M:
+                if EXPLORE_MIN_M <= hypot(goal[0] - fx, goal[1] - fy) <= EXPLORE_MAX_M:
                     del self._ready[k]
                     picked = goal
                     break

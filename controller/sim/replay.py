@@ -44,6 +44,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 from controller.core.frames import Pose2, Transform2, wrap_angle
+from controller.core.mathfns import atan2, hypot
 from controller.core.params import Params
 from controller.core.resets import ResetState
 from controller.core.room import Room
@@ -96,9 +97,9 @@ def start_pose(room: Room, option: str) -> Pose2:
         x0, y0, x1, y1 = room.bounds
         ox = -(x1 - x0) / 2.0 + 2.0
         oy = -(y1 - y0) / 2.0 + 2.0
-        if math.hypot(ox, oy) < 1e-9:
+        if hypot(ox, oy) < 1e-9:
             return Pose2(cx, cy, math.pi / 2.0)
-        return Pose2(cx + ox, cy + oy, math.atan2(-oy, -ox))
+        return Pose2(cx + ox, cy + oy, atan2(-oy, -ox))
     raise ValueError(f"unknown start pose {option!r}; expected one of {list(START_POSES)}")
 
 
@@ -119,9 +120,9 @@ class ReplayTrack:
         for i in range(1, len(self.xs)):
             dx = self.xs[i] - self.xs[i - 1]
             dy = self.ys[i] - self.ys[i - 1]
-            cum.append(cum[-1] + math.hypot(dx, dy))
+            cum.append(cum[-1] + hypot(dx, dy))
             if yaw0 is None and (dx != 0.0 or dy != 0.0):
-                yaw0 = math.atan2(dy, dx)
+                yaw0 = atan2(dy, dx)
         self.cum_m = cum
         self.length_m = cum[-1]
         self.duration_s = math.fsum(path.intervals_s)
@@ -187,7 +188,7 @@ class PathWalker:
         ey = track.ys[i] - ay
         f = (self.path_t_s - self._acc) / track.leg_s[i]
         if ex != 0.0 or ey != 0.0:
-            self._heading = math.atan2(ey, ex)
+            self._heading = atan2(ey, ex)
         walked = track.cum_m[i - 1] + f * (track.cum_m[i] - track.cum_m[i - 1])
         return (ax + f * ex, ay + f * ey, self._heading, walked)
 
@@ -372,7 +373,7 @@ def run_replay(
                 memory = None  # the step clears the redirector's memory in a reset
             else:
                 blocked = False
-                moved = math.hypot(x - px, y - py)
+                moved = hypot(x - px, y - py)
                 turned = (yaw - pyaw + pi) % tau - pi
                 delta, gain, memory = redirect(x, y, yaw, moved, turned, dt_s, memory)
                 if delta != 0.0 or gain != 0.0:

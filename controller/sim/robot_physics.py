@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from controller.core.frames import Pose2, wrap_angle
+from controller.core.mathfns import isfinite
 from controller.core.wheels import COMMAND_MAX, ELEGOO_V4, WheelMapping, speed_of_command_mps
 
 __all__ = ["SLIP_REF_DT_S", "RobotModel", "RobotState"]
@@ -83,11 +84,11 @@ class RobotModel:
     _right_speeds: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.wheel_accel_mps2) and self.wheel_accel_mps2 > 0.0):
+        if not (isfinite(self.wheel_accel_mps2) and self.wheel_accel_mps2 > 0.0):
             raise ValueError(f"wheel_accel_mps2 must be > 0, got {self.wheel_accel_mps2!r}")
         for name in ("slip_noise_frac", "tracker_pos_noise_m", "tracker_yaw_noise_rad"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
+            if not (isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
         # Steady-state speed per command, indexed by cmd + COMMAND_MAX.
         base = [speed_of_command_mps(c, self.mapping) for c in range(-COMMAND_MAX, COMMAND_MAX + 1)]

@@ -31,6 +31,7 @@ from controller.core import registry
 from controller.core.city import City, load_city
 from controller.core.frames import Pose2, wrap_angle
 from controller.core.leash import max_stretch_m
+from controller.core.mathfns import hypot
 from controller.core.metrics import SessionMetrics
 from controller.core.params import Params
 from controller.core.presets import preset_of
@@ -342,7 +343,7 @@ class SimWorld:
             reach = max_stretch_m(p.leash_slack_m, p.leash_stiffness_n_per_m, p.leash_max_tension_n)
             dx = state.x_m - hand.x_m
             dy = state.y_m - hand.y_m
-            d = math.hypot(dx, dy)
+            d = hypot(dx, dy)
             if d > reach:
                 robot.state = state._replace(
                     x_m=hand.x_m + dx * reach / d, y_m=hand.y_m + dy * reach / d
@@ -354,7 +355,7 @@ class SimWorld:
                     (state.x_m - before.x_m) / dt_s,
                     (state.y_m - before.y_m) / dt_s,
                 )
-                ground = math.hypot(state.x_m - before.x_m, state.y_m - before.y_m) / dt_s
+                ground = hypot(state.x_m - before.x_m, state.y_m - before.y_m) / dt_s
                 self.robot_ground_speed_max_mps = max(self.robot_ground_speed_max_mps, ground)
             self.robot_wheel_speed_max_mps = max(
                 self.robot_wheel_speed_max_mps, abs(state.left_mps), abs(state.right_mps)
@@ -562,10 +563,10 @@ class SimSession:
                 continue
             for b in range(a + 1, len(robots)):
                 rb = robots[b]
-                if rb is not None and math.hypot(ra.x_m - rb.x_m, ra.y_m - rb.y_m) < 2 * radius_m:
+                if rb is not None and hypot(ra.x_m - rb.x_m, ra.y_m - rb.y_m) < 2 * radius_m:
                     touching.add(("robot", a, b))
             for b, u in enumerate(users):
-                if math.hypot(ra.x_m - u.x_m, ra.y_m - u.y_m) < radius_m + USER_RADIUS_M:
+                if hypot(ra.x_m - u.x_m, ra.y_m - u.y_m) < radius_m + USER_RADIUS_M:
                     touching.add(("own" if a == b else "user", a, b))
         for kind, _, _ in touching - self._touching:
             if kind == "robot":

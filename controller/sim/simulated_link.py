@@ -13,6 +13,7 @@ import math
 import random
 
 from controller.core.frames import Pose2
+from controller.core.mathfns import isfinite
 from controller.core.wheels import mps_to_command
 from controller.ports.link import LinkHealth
 from controller.sim.robot_physics import RobotModel, RobotState
@@ -55,7 +56,7 @@ class SimulatedRobotLink:
             return
         self.commands_received += 1
         self._since_command_s = 0.0
-        if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
+        if not (isfinite(left_mps) and isfinite(right_mps)):
             self._left_cmd = self._right_cmd = 0
             return
         mapping = self.model.mapping
