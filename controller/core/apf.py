@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any, Final, NamedTuple
 
 from controller.core.mathfns import hypot, isfinite
 from controller.core.params import Params
@@ -67,25 +67,25 @@ __all__ = [
     "thomas_gradient",
 ]
 
-DEG = math.pi / 180.0
+DEG: Final = math.pi / 180.0
 
-THOMAS_TRANSLATION_GAIN = 0.14
+THOMAS_TRANSLATION_GAIN: Final = 0.14
 """OpenRDW's ``-MIN_TRANS_GAIN``: the virtual world shifts by 0.14 of the virtual
 step while the user walks against the negative gradient (Steinicke et al.
 2010's lower detection threshold for translation, 0.86)."""
 
-MESSINGER_C = 0.00897
-MESSINGER_LAMBDA = 2.656
-MESSINGER_GAMMA = 3.091
+MESSINGER_C: Final = 0.00897
+MESSINGER_LAMBDA: Final = 2.656
+MESSINGER_GAMMA: Final = 3.091
 """Messinger et al. 2019's fitted constants (wall force scale and exponents)."""
 
-MESSINGER_SEGMENT_M = 1.0
+MESSINGER_SEGMENT_M: Final = 1.0
 """Walls are cut into pieces of at most this length (OpenRDW's ``targetSegLength``)."""
 
-MESSINGER_MAX_RATE_DEG_S = 15.0
+MESSINGER_MAX_RATE_DEG_S: Final = 15.0
 """``M``: the steering rate near walls in proximity-based scaling (deg/s)."""
 
-MESSINGER_BASE_RATE_DEG_S = 1.5
+MESSINGER_BASE_RATE_DEG_S: Final = 1.5
 """The least rotation rate injected, even for a user standing still (deg/s)."""
 
 

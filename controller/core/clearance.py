@@ -56,7 +56,7 @@ __all__ = [
     "in_corridor",
 ]
 
-WALK_SPEED_MPS = 1.25
+WALK_SPEED_MPS: Final = 1.25
 """The speed a corridor is swept at, at least: the participant model's mean walking
 speed in an HMD (1.39 m/s x 0.9, docs/participant-model.md). A walker who is slower
 now (starting off after a reset) reaches it within about a second."""
@@ -129,12 +129,12 @@ class GoalLimits(Value):
         self.reach_m = reach_m
 
 
-SIDE_LOOKAHEAD_S = 0.5
+SIDE_LOOKAHEAD_S: Final = 0.5
 """The side a robot steps to is the one it will be on this long from now at its current
 velocity: the side it is on, or the one it is already heading to (no flip-flop while it
 crosses the middle)."""
 
-ROUND_BODY_FACTOR = 1.3
+ROUND_BODY_FACTOR: Final = 1.3
 """A robot going round a standing walker aims this many half widths from their centre."""
 
 

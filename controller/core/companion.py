@@ -53,14 +53,14 @@ __all__ = [
     "robot_limits",
 ]
 
-FOLLOW = "follow"
-DISTRACT = "distract"
-FOLLOW_MOVE_MPS = 0.2
+FOLLOW: Final = "follow"
+DISTRACT: Final = "distract"
+FOLLOW_MOVE_MPS: Final = 0.2
 """Below this user speed the user is standing still and the follow target is frozen
 (the same threshold S2C uses for walking)."""
-DISTRACT_TIMEOUT_S = 10.0
+DISTRACT_TIMEOUT_S: Final = 10.0
 """Longest distraction: a dog that cannot reach its goal gives up and follows again."""
-ARRIVE_M = 0.3
+ARRIVE_M: Final = 0.3
 """The dog is at its goal within this distance."""
 
 
@@ -97,7 +97,7 @@ def follow_target(
     return (user_V.x_m + c * lead - s * side, user_V.y_m + s * lead + c * side)
 
 
-CENTRE_SIDE_BLEND_M = 0.5
+CENTRE_SIDE_BLEND_M: Final = 0.5
 """Lateral offset of the room centre (from the user's line of walking) over which the
 dog's side blends from one side to the other, so it never flips at the centre line."""
 
@@ -174,9 +174,9 @@ class PaceState(Value):
         self.speed_mps = speed_mps
 
 
-PACE_TURN_GAIN_PER_S = 4.0
+PACE_TURN_GAIN_PER_S: Final = 4.0
 """Heading rate per radian of bearing to the target (rad/s per rad), before the limit."""
-PACE_TURN_FIRST_RAD = 70.0 * math.pi / 180.0
+PACE_TURN_FIRST_RAD: Final = 70.0 * math.pi / 180.0
 """Beyond this bearing to its target the dog stops and turns first, as the robot's
 arc follower does (``robot_turn_in_place_deg``'s default)."""
 
@@ -326,7 +326,7 @@ class DogMemory(NamedTuple):
     goal_P: tuple[float, float] | None = None
 
 
-NO_MEMORY = DogMemory()
+NO_MEMORY: Final = DogMemory()
 
 
 class Dog:

@@ -46,14 +46,14 @@ __all__ = [
     "wheel_speeds_for_arc",
 ]
 
-DEG = math.pi / 180.0
-BIAS_WINDOW_S = 0.5
+DEG: Final = math.pi / 180.0
+BIAS_WINDOW_S: Final = 0.5
 """Driving time per drift measurement: long enough that 0.5° tracker yaw noise
 (~1.4°/s over the window) is below a 3 % bias's signal (~3.6°/s at 0.4 m/s)."""
-BIAS_FILTER = 0.2
+BIAS_FILTER: Final = 0.2
 """Weight of one window's measurement in the bias estimate (~5 windows to settle)."""
-BIAS_LIMIT = 0.3
-TURN_GAIN_PER_S = 3.0
+BIAS_LIMIT: Final = 0.3
+TURN_GAIN_PER_S: Final = 3.0
 """Turn-in-place rate per radian of bearing (rad/s per rad)."""
 
 
@@ -180,7 +180,7 @@ class DriveCommand(Value):
         self.turning_in_place = turning_in_place
 
 
-STOP = DriveCommand(0.0, 0.0, 0.0, False)
+STOP: Final = DriveCommand(0.0, 0.0, 0.0, False)
 
 
 _Window = tuple[float, float | None, float, float, float, float, float]
@@ -215,13 +215,13 @@ def _update_bias(
     return (bias, pose.yaw_rad, 0.0, 0.0, 0.0, pose.x_m, pose.y_m)
 
 
-GOAL_VELOCITY_TAU_S = 0.1
+GOAL_VELOCITY_TAU_S: Final = 0.1
 """Time constant of the low-pass on the goal's velocity (feed-forward): a few ticks,
 so tracker noise on the user (which moves a follow goal) is not fed to the wheels."""
-GOAL_JUMP_M = 0.25
+GOAL_JUMP_M: Final = 0.25
 """A goal that moved farther than this in one tick jumped (a new mode, a clamp
 switching): its velocity estimate restarts at zero rather than feeding a spike."""
-GOAL_MOVING_MPS = 0.1
+GOAL_MOVING_MPS: Final = 0.1
 """Above this goal speed the stop band does not hold the robot (feed-forward on)."""
 
 
@@ -361,7 +361,7 @@ def drive_step(
     return new_state, DriveCommand(left, right, curvature, in_place)
 
 
-SAFETY_HORIZON_S = 0.3
+SAFETY_HORIZON_S: Final = 0.3
 """How far ahead :func:`keep_inside` looks: at 0.5 m/s the robot covers 15 cm, about
 what it needs to stop from full speed at its acceleration limit (0.5 / 1.0 / 2 s x 0.5)."""
 
@@ -488,7 +488,7 @@ def _tethered(rx: float, ry: float, tether: Tether | None, t_s: float) -> tuple[
     return within_disc(rx, ry, hx, hy, tether.reach_m)
 
 
-EVADE_STEP_S = 0.1
+EVADE_STEP_S: Final = 0.1
 """Sampling of :func:`evade`'s prediction (s): at a closing speed of 2 m/s a sample
 every 0.2 m, well inside the 0.15-0.2 m gaps kept."""
 
@@ -559,10 +559,10 @@ def _smallest_gap(
     return gap
 
 
-EVADE_HEADINGS = 8
+EVADE_HEADINGS: Final = 8
 """Escape directions :func:`evade` compares, evenly spaced (every 45°); each is driven
 forward or backward, whichever needs the smaller turn (at most 90°)."""
-EVADE_ALIGNED_DEG = 10.0
+EVADE_ALIGNED_DEG: Final = 10.0
 """An escape direction within this of the robot's axis is driven at once; farther, the
 robot turns in place toward it first."""
 

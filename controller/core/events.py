@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Final
 
 __all__ = [
     "EV_BIP",
@@ -22,12 +22,12 @@ __all__ = [
     "Event",
 ]
 
-EV_RESET_START = "reset_start"
-EV_RESET_END = "reset_end"
-EV_BIP = "bip"
-EV_ERROR = "error"
-EV_DOG_MODE = "dog_mode"
-EV_GUIDANCE = "guidance"
+EV_RESET_START: Final = "reset_start"
+EV_RESET_END: Final = "reset_end"
+EV_BIP: Final = "bip"
+EV_ERROR: Final = "error"
+EV_DOG_MODE: Final = "dog_mode"
+EV_GUIDANCE: Final = "guidance"
 
 
 @dataclass(frozen=True, slots=True)

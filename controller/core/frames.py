@@ -15,7 +15,7 @@ Quaternions are ``wxyz`` (viser's convention).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from controller.core.mathfns import atan2, hypot
 
@@ -32,7 +32,7 @@ __all__ = [
     "yaw_from_wxyz",
 ]
 
-TAU = 2.0 * math.pi
+TAU: Final = 2.0 * math.pi
 
 
 def wrap_angle(angle_rad: float) -> float:

@@ -36,7 +36,7 @@ class LeashForce(Value):
         self.distance_m = distance_m
 
 
-SLACK = LeashForce(0.0, 0.0, 0.0, 0.0)
+SLACK: Final = LeashForce(0.0, 0.0, 0.0, 0.0)
 
 
 def leash_force(

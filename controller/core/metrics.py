@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Final
 
 from controller.core.frames import wrap_angle
 from controller.core.mathfns import hypot
@@ -58,28 +58,28 @@ __all__ = [
     "percentile",
 ]
 
-RAD2DEG = 180.0 / math.pi
-GUIDANCE_FAIL_WINDOW_S = 3.0
+RAD2DEG: Final = 180.0 / math.pi
+GUIDANCE_FAIL_WINDOW_S: Final = 3.0
 """A guidance episode "failed" when a reset (BiP) starts within this many seconds
 after it began (issue 12's measure of a late or ignored tug)."""
 
-ROTATION_GAIN_MIN = 0.67
-ROTATION_GAIN_MAX = 1.24
+ROTATION_GAIN_MIN: Final = 0.67
+ROTATION_GAIN_MAX: Final = 1.24
 """Undetected rotation gains, virtual / physical turn (Steinicke, Bruder, Jerald,
 Frenz & Lappe 2010, IEEE TVCG 16(1):17-27, abstract: users "can be turned
 physically about 49% more or 20% less than the perceived virtual rotation",
 i.e. 1/1.49 = 0.67 and 1/0.80 = 1.25; the paper's table gives 1.24)."""
-STEINICKE_CURVATURE_RADIUS_M = 22.0
+STEINICKE_CURVATURE_RADIUS_M: Final = 22.0
 """Steinicke et al. 2010, abstract: users "can be redirected on a circular arc with a
 radius greater than 22m" while they believe they walk straight (2.6 deg/m)."""
-GRECHKIN_CURVATURE_RADIUS_M = 11.6
+GRECHKIN_CURVATURE_RADIUS_M: Final = 11.6
 """Grechkin, Thomas, Azmandian, Bolas & Suma 2016 (ACM SAP), curvature combined with
 translation gain: 4.9 deg/m. Taken from secondary sources (redirected-walking code
 citing the paper); the paper itself could not be read here (docs/guidance.md)."""
-DETECTION_WINDOW_S = 0.5
+DETECTION_WINDOW_S: Final = 0.5
 """Length of a detection window: about one step (0.55 s, docs/participant-model.md),
 so head sway within a step does not count as a turn. A choice, not a source."""
-WALKING_SPEED_MPS = 0.2
+WALKING_SPEED_MPS: Final = 0.2
 """A window is walking time when the user covered at least this speed in it
 (steer-to-center's own ``movement_threshold_mps`` default)."""
 

@@ -11,6 +11,7 @@ so the two can be compared on the same participants.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Final
 
 from controller.core.params import SCHEMA, Params
 
@@ -55,7 +56,7 @@ GUIDANCE_PRESETS: dict[str, Mapping[str, object]] = {
 }
 """Preset name -> parameter values. Both name the same parameters."""
 
-DEFAULT_GUIDANCE = "predictive"
+DEFAULT_GUIDANCE: Final = "predictive"
 
 
 def apply_guidance(params: Params, name: str) -> Params:

@@ -17,6 +17,7 @@ same distance.
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from controller.core.events import EV_DOG_MODE, Event
 from controller.core.mathfns import hypot
@@ -25,9 +26,9 @@ from controller.core.stages import ObjectInput, ObjectState, ObjectUpdate
 
 __all__ = ["HOLD", "IDLE", "StaticProp"]
 
-HOLD = "hold"
-IDLE = "idle"
-SWITCH_MARGIN_M = 1.0
+HOLD: Final = "hold"
+IDLE: Final = "idle"
+SWITCH_MARGIN_M: Final = 1.0
 """Another prop must be this much nearer (m, frame V) to take over the robot."""
 
 

@@ -36,7 +36,7 @@ __all__ = [
     "within_bearing",
 ]
 
-DEG = math.pi / 180.0
+DEG: Final = math.pi / 180.0
 
 
 class ProxyTarget(Value):

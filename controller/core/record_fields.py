@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 __all__ = [
     "DOG_MODES",
@@ -54,7 +54,7 @@ __all__ = [
     "row_builder",
 ]
 
-DOG_MODES = ("follow", "distract")
+DOG_MODES: Final = ("follow", "distract")
 """``dog_mode`` codes: index in this tuple (other object modes record as 0)."""
 
 
@@ -213,7 +213,7 @@ def field_units() -> dict[str, str]:
 
 # --- the output payloads (docs/mqtt.md) ----------------------------------------------------
 
-PAYLOADS = ("outputs", "vr/redirection", "vr/dog", "vr/others")
+PAYLOADS: Final = ("outputs", "vr/redirection", "vr/dog", "vr/others")
 """The payloads built from :data:`PAYLOAD_FIELDS`: ``state.outputs`` (and each
 ``state.users[k].outputs``), ``vr/redirection`` and ``vr/dog`` (from one tick's
 outputs ``o``), and ``vr/others`` (``o`` is what one user is shown of the

@@ -19,7 +19,7 @@ inject ``delta = -s * magnitude``.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Final
 
 from controller.core.frames import wrap_angle
 from controller.core.mathfns import atan2, hypot
@@ -37,14 +37,14 @@ __all__ = [
     "distraction_boost",
 ]
 
-DEG = math.pi / 180.0
+DEG: Final = math.pi / 180.0
 
-INJECT_NONE = 0
-INJECT_ROTATION = 1
-INJECT_CURVATURE = 2
+INJECT_NONE: Final = 0
+INJECT_ROTATION: Final = 1
+INJECT_CURVATURE: Final = 2
 
 
-NO_REDIRECTION = Redirection(0.0, INJECT_NONE, None)
+NO_REDIRECTION: Final = Redirection(0.0, INJECT_NONE, None)
 
 
 class NoRedirector:

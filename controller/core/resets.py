@@ -24,7 +24,7 @@ is exact at the end, whatever the tick rate.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from controller.core.frames import TAU, wrap_angle
 from controller.core.mathfns import atan2, hypot
@@ -144,7 +144,7 @@ def is_done(reset: ResetState, yaw_rad: float, tolerance_rad: float) -> bool:
     return True
 
 
-SHARED_HEADING_STEP_RAD = 5.0 * math.pi / 180.0
+SHARED_HEADING_STEP_RAD: Final = 5.0 * math.pi / 180.0
 """Step of the search for a reset heading clear of the walls and the other users."""
 
 
@@ -213,7 +213,7 @@ def _clear_heading(ctx: ResetInput, preferred: float) -> float:
     return preferred
 
 
-RESET_CLEAR_RAD = 30.0 * math.pi / 180.0
+RESET_CLEAR_RAD: Final = 30.0 * math.pi / 180.0
 """How far from parallel to the nearest wall a reset heading must point away from it."""
 
 

@@ -24,6 +24,7 @@ turn, ``target_yaw_rad`` the heading it ends at.
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from controller.core.frames import TAU, wrap_angle
 from controller.core.mathfns import atan2
@@ -40,7 +41,7 @@ __all__ = [
     "virtual_turn_openrdw",
 ]
 
-OPENRDW_KINDS = ("two-one-turn", "apf")
+OPENRDW_KINDS: Final = ("two-one-turn", "apf")
 
 
 def start_two_one_openrdw(

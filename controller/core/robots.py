@@ -8,6 +8,8 @@ are the parameter values the robot brings (its limits), applied by
 
 from __future__ import annotations
 
+from typing import Final
+
 from controller.core.drive import drive_step
 from controller.core.params import Params
 from controller.core.stages import RobotModel
@@ -15,7 +17,7 @@ from controller.core.wheels import ELEGOO_V4, WheelMapping
 
 __all__ = ["ELEGOO_V4_ROBOT", "GENERIC_DD_ROBOT", "apply_robot_defaults"]
 
-ELEGOO_V4_ROBOT = RobotModel(
+ELEGOO_V4_ROBOT: Final = RobotModel(
     name="elegoo-v4",
     description="ELEGOO Smart Robot Car V4: differential (skid-steer) drive, arc follower "
     "(paper section IV-C-2); limits from controller/core/wheels.py",
@@ -28,7 +30,7 @@ ELEGOO_V4_ROBOT = RobotModel(
 """The paper's robot (an ELEGOO UNO robot car kit); its limits are the schema's defaults."""
 
 
-GENERIC_DD_ROBOT = RobotModel(
+GENERIC_DD_ROBOT: Final = RobotModel(
     name="generic-dd",
     description="A faster generic differential-drive robot (docs/guidance.md): its limits are "
     "the parameters robot_max_speed_mps (default 1.5 m/s) and robot_max_accel_mps2 "

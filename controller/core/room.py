@@ -40,7 +40,7 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from controller.core.assets import resolve_asset
 from controller.core.errors import InputError
@@ -60,7 +60,7 @@ __all__ = [
 Point = tuple[float, float]
 Polygon = tuple[Point, ...]
 
-MAX_COORDINATE_M = 1000.0
+MAX_COORDINATE_M: Final = 1000.0
 """Room coordinates beyond this are refused: tracked positions beyond it are refused too
 (``controller.io.payloads.MAX_ABS_POSITION_M``), and far larger values overflow the
 geometry (a 1e308 m square's centre came out on its wall)."""

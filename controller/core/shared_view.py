@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from controller.core.frames import Pose2, Transform2, transform_point, wrap_angle
 from controller.core.mathfns import isfinite
@@ -38,9 +38,9 @@ __all__ = [
     "shown_to",
 ]
 
-AVATAR = "avatar"
+AVATAR: Final = "avatar"
 """A :class:`ShownBody` that is another user (drawn at their tracked head)."""
-DOG = "dog"
+DOG: Final = "dog"
 """A :class:`ShownBody` that is another user's robot, drawn as that user's dog."""
 
 

@@ -41,7 +41,7 @@ the injection is ``-s * magnitude``.
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any, Final, NamedTuple
 
 from controller.core.mathfns import atan2, hypot
 from controller.core.params import Params
@@ -61,12 +61,12 @@ __all__ = [
     "steer_toward",
 ]
 
-DEG = math.pi / 180.0
+DEG: Final = math.pi / 180.0
 
-OPENRDW_SMOOTHING_TIME_S = -1.0 / (60.0 * math.log(1.0 - 0.125))
+OPENRDW_SMOOTHING_TIME_S: Final = -1.0 / (60.0 * math.log(1.0 - 0.125))
 """0.1248 s: OpenRDW's ``SMOOTHING_FACTOR`` 0.125 per frame at its ``targetFPS`` 60."""
 
-S2O_GENERATION_ANGLE_DEG = 60.0
+S2O_GENERATION_ANGLE_DEG: Final = 60.0
 """OpenRDW's ``S2O_TARGET_GENERATION_ANGLE_IN_DEGREES``: target bearing inside the orbit."""
 
 

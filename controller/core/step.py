@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Final, NamedTuple
 
 from controller.core import registry, resets
 from controller.core.clearance import (
@@ -106,11 +106,11 @@ __all__ = [
     "step_agents",
 ]
 
-DEG = math.pi / 180.0
-INJECT_RESET = 3
-LINE_OF_SIGHT_MARGIN_M = 0.05
+DEG: Final = math.pi / 180.0
+INJECT_RESET: Final = 3
+LINE_OF_SIGHT_MARGIN_M: Final = 0.05
 """Clearance the straight robot-goal line must keep in a non-convex room."""
-USER_RADIUS_M = 0.25
+USER_RADIUS_M: Final = 0.25
 """A standing adult's footprint as a circle (shoulder width ~0.45 m, so ~0.25 m
 radius): a robot keeps its body this far plus its own radius from another user."""
 
@@ -175,10 +175,10 @@ class State(NamedTuple):
     robot_vxy: tuple[float, float] = (0.0, 0.0)
 
 
-ROBOT_VELOCITY_TAU_S = 0.1
+ROBOT_VELOCITY_TAU_S: Final = 0.1
 """Time constant of the low-pass on the tracked robot's velocity: 2 mm tracker noise
 per 90 Hz tick is 0.18 m/s differentiated, about 0.04 m/s after it."""
-ROBOT_JUMP_M = 0.25
+ROBOT_JUMP_M: Final = 0.25
 """A tracked robot that moved farther than this in one tick jumped (tracking lost and
 found): its velocity estimate restarts at zero."""
 
@@ -203,7 +203,7 @@ class Others(NamedTuple):
     robots_vxy: tuple[tuple[float, float], ...] = NO_XY
 
 
-NO_OTHERS = Others()
+NO_OTHERS: Final = Others()
 
 
 class Pipeline(NamedTuple):

@@ -38,13 +38,13 @@ __all__ = [
     "update_trigger",
 ]
 
-TRACE_MAX_STEPS = 48
+TRACE_MAX_STEPS: Final = 48
 """Sphere-tracing steps before giving up (the trace ends earlier at the horizon)."""
-TRACE_MIN_STEP_M = 0.03
+TRACE_MIN_STEP_M: Final = 0.03
 """Smallest tracing step, so a path grazing a wall does not creep: overshoots the
 buffer by at most this (0.025 s at 1.2 m/s)."""
-TRACE_HIT_M = 1e-3
-MAX_STEP_JUMP_M = 0.5
+TRACE_HIT_M: Final = 1e-3
+MAX_STEP_JUMP_M: Final = 0.5
 """A tracked position that moved more than this in one tick is a tracking jump, not
 walking (6.7 m/s at 90 Hz is faster than anyone walks): the estimate ignores it."""
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from controller.core.mathfns import hypot
 from controller.core.room import Room
@@ -39,7 +39,7 @@ __all__ = [
     "walls_of",
 ]
 
-VERTEX_TOLERANCE_DEG = 1.0
+VERTEX_TOLERANCE_DEG: Final = 1.0
 """OpenRDW's ``toleranceAngleError``: a vertex ahead counts below 90° - 1°."""
 
 _PARALLEL = 1e-3

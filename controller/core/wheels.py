@@ -50,6 +50,7 @@ ELEGOO Smart Robot Car V4 figures (:data:`ELEGOO_V4`)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 from controller.core.mathfns import isfinite
 
@@ -65,10 +66,10 @@ __all__ = [
     "speed_of_command_mps",
 ]
 
-COMMAND_MAX = 127
+COMMAND_MAX: Final = 127
 """Largest wire command magnitude (int8, symmetric: -128 is never sent)."""
 
-DUTY_MAX = 255
+DUTY_MAX: Final = 255
 """Full-scale PWM duty of the AVR's 8-bit timers (``analogWrite``)."""
 
 
@@ -98,7 +99,7 @@ class WheelMapping:
             raise ValueError(f"wheel_separation_m must be > 0, got {self.wheel_separation_m!r}")
 
 
-ELEGOO_V4 = WheelMapping()
+ELEGOO_V4: Final = WheelMapping()
 """The ELEGOO Smart Robot Car V4 (estimates; see the module docstring)."""
 
 

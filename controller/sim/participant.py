@@ -87,21 +87,21 @@ __all__ = [
     "model_fields",
 ]
 
-DEG = math.pi / 180.0
-LOOKAHEAD_M = 0.8
+DEG: Final = math.pi / 180.0
+LOOKAHEAD_M: Final = 0.8
 """How far ahead (m, V) a pulled or dog-drawn heading is checked for buildings."""
-LEADER_MIN_SPEED_MPS = 0.2
+LEADER_MIN_SPEED_MPS: Final = 0.2
 """A dog slower than this is standing, not leading: no pace matching to it
 (else a walker and a dog that waits for it would stop each other for good)."""
-TURN_WHEN_SLOWER_MPS = 0.3
+TURN_WHEN_SLOWER_MPS: Final = 0.3
 """In a reset, the walker turns in place once it has slowed below this."""
-BODIES_TOUCH_M = 0.5
+BODIES_TOUCH_M: Final = 0.5
 """Centre distance at which two walkers' bodies touch: Moussaïd et al. 2011 take
 a body radius of mass / 320 (0.19-0.31 m for 60-100 kg); 2 x 0.25 m, the
 project's user footprint (controller.core.step.USER_RADIUS_M). A walker already
 closer than ``user_avoid_distance_m`` avoids only touching (their original
 rule), so it can still walk past or away."""
-AVOID_STEP_DEG = 2.5
+AVOID_STEP_DEG: Final = 2.5
 """Spacing of the candidate directions the avoidance compares (Moussaïd et al.
 2011 compare a discretised field; reimplementations use 1-3°)."""
 

@@ -31,7 +31,7 @@ import os
 import threading
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -43,8 +43,8 @@ __all__ = ["EXPLORE_MAX_M", "EXPLORE_MIN_M", "AheadPlanner", "PlanError", "Route
 
 log = logging.getLogger("ahg.sim.planner")
 
-EXPLORE_MIN_M = 20.0
-EXPLORE_MAX_M = 60.0
+EXPLORE_MIN_M: Final = 20.0
+EXPLORE_MAX_M: Final = 60.0
 """An explore goal is a random walkable point this far from where the walker is (m,
 straight line): a few blocks of the shipped city, a minute or so of walking."""
 
@@ -60,7 +60,7 @@ class _Grid:
     resolution_m: float
 
 
-ROUTE_CACHE_VERSION = 1
+ROUTE_CACHE_VERSION: Final = 1
 """Bump when the search (graph, weights) changes: it is part of the kept search's key."""
 
 
@@ -312,11 +312,11 @@ class RoutePlanner:
         return self.center(int(xs[k]), int(ys[k]))
 
 
-AHEAD_GOALS = 6
+AHEAD_GOALS: Final = 6
 """Goals :class:`AheadPlanner` keeps searched near a point: enough that one lies
 :data:`EXPLORE_MIN_M`-:data:`EXPLORE_MAX_M` from any start within a few metres of it."""
 
-AHEAD_GOALS_MAX = 24
+AHEAD_GOALS_MAX: Final = 24
 """At most this many searched goals are kept waiting (each a ~0.5 MB predecessor array
 on the shipped city's grid); the oldest unused one is dropped for a new one."""
 

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from controller.core.frames import Pose2, Transform2, wrap_angle
 from controller.core.mathfns import atan2, hypot
@@ -67,21 +67,21 @@ __all__ = [
     "start_pose",
 ]
 
-DEG = math.pi / 180.0
+DEG: Final = math.pi / 180.0
 
-RESET_TURN_RATE_DEG_S = 90.0
+RESET_TURN_RATE_DEG_S: Final = 90.0
 """OpenRDW's ``rotationSpeed``: how fast the simulated user turns in place in a reset."""
 
-TIME_MARGIN_S = 60.0
+TIME_MARGIN_S: Final = 60.0
 """Slack beyond the recorded duration (plus the reset allowance) before a replay is cut."""
 
-RESET_ALLOWANCE_S = 5.0
+RESET_ALLOWANCE_S: Final = 5.0
 """Time limit allowance per reset: a 360° APF reset takes 4 s at 90°/s."""
 
-MAX_RESETS = 1000
+MAX_RESETS: Final = 1000
 """OpenRDW's ``MaxResetCount``: more resets than this end the replay (not completed)."""
 
-START_POSES = ("center", "openrdw")
+START_POSES: Final = ("center", "openrdw")
 """``center``: the room centre facing +y (OpenRDW's default initial configuration,
 ``(0, 0)`` facing up); ``openrdw``: OpenRDW's start in a square room, 2 m from two
 walls (x = y = -w/2 + 2 from the centre) facing the centre, which is the centre

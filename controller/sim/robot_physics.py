@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from controller.core.frames import Pose2, wrap_angle
 from controller.core.mathfns import isfinite
@@ -40,7 +40,7 @@ from controller.core.wheels import COMMAND_MAX, ELEGOO_V4, WheelMapping, speed_o
 
 __all__ = ["SLIP_REF_DT_S", "RobotModel", "RobotState"]
 
-SLIP_REF_DT_S = 1.0 / 90.0
+SLIP_REF_DT_S: Final = 1.0 / 90.0
 """Step size at which ``slip_noise_frac`` is the per-step noise (the 90 Hz tick)."""
 
 

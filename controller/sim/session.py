@@ -25,7 +25,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Final
 
 from controller.core import registry
 from controller.core.city import City, load_city
@@ -59,17 +59,17 @@ from controller.sim.simulated_link import SimulatedRobotLink
 
 __all__ = ["SessionConfig", "SimSession", "SimWorld", "run_session", "start_transform"]
 
-TASKS = ("navigate", "explore")
-MAX_USERS = 4
+TASKS: Final = ("navigate", "explore")
+MAX_USERS: Final = 4
 """As OpenRDW, which simulates 1 to 4 users in one room."""
-START_RING_M = 1.0
+START_RING_M: Final = 1.0
 """Several users start on a circle of this radius about the room centre (at most
 a third of the way to the nearest wall), evenly spaced, facing along the circle."""
-USER_SEED_STRIDE = 7907
+USER_SEED_STRIDE: Final = 7907
 """User ``k``'s random streams are seeded ``seed + k * USER_SEED_STRIDE`` (user 0: ``seed``)."""
-EXPLORE_DEFAULT_S = 300.0
-HAND_FORWARD_M = 0.3
-HAND_RIGHT_M = 0.2
+EXPLORE_DEFAULT_S: Final = 300.0
+HAND_FORWARD_M: Final = 0.3
+HAND_RIGHT_M: Final = 0.2
 """Where the leash handle is held, relative to the head (forward, right), metres."""
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import random
+from typing import Final
 
 from controller.core.frames import Pose2
 from controller.core.mathfns import isfinite
@@ -20,7 +21,7 @@ from controller.sim.robot_physics import RobotModel, RobotState
 
 __all__ = ["WATCHDOG_S", "SimulatedRobotLink"]
 
-WATCHDOG_S = 0.25
+WATCHDOG_S: Final = 0.25
 """Motors stop when no command arrived for this long (as in the firmware)."""
 
 
