@@ -208,7 +208,7 @@ def behind_own_user(
         for ox, oy in others_xy:
             nx = ox - ux
             ny = oy - uy
-            d = math.hypot(nx, ny)
+            d = hypot(nx, ny)
             if d >= range_m or d < 1e-9:
                 continue
             nx /= d
