@@ -30,6 +30,7 @@ from controller.core.frames import (
     within_disc,
     wrap_angle,
 )
+from controller.core.mathfns import atan2, hypot
 from controller.core.params import Params
 from controller.core.stages import ObjectInput, ObjectState, ObjectUpdate
 from controller.core.values import Value
@@ -52,14 +53,14 @@ __all__ = [
     "robot_limits",
 ]
 
-FOLLOW = "follow"
-DISTRACT = "distract"
-FOLLOW_MOVE_MPS = 0.2
+FOLLOW: Final = "follow"
+DISTRACT: Final = "distract"
+FOLLOW_MOVE_MPS: Final = 0.2
 """Below this user speed the user is standing still and the follow target is frozen
 (the same threshold S2C uses for walking)."""
-DISTRACT_TIMEOUT_S = 10.0
+DISTRACT_TIMEOUT_S: Final = 10.0
 """Longest distraction: a dog that cannot reach its goal gives up and follows again."""
-ARRIVE_M = 0.3
+ARRIVE_M: Final = 0.3
 """The dog is at its goal within this distance."""
 
 
@@ -96,7 +97,7 @@ def follow_target(
     return (user_V.x_m + c * lead - s * side, user_V.y_m + s * lead + c * side)
 
 
-CENTRE_SIDE_BLEND_M = 0.5
+CENTRE_SIDE_BLEND_M: Final = 0.5
 """Lateral offset of the room centre (from the user's line of walking) over which the
 dog's side blends from one side to the other, so it never flips at the centre line."""
 
@@ -173,9 +174,9 @@ class PaceState(Value):
         self.speed_mps = speed_mps
 
 
-PACE_TURN_GAIN_PER_S = 4.0
+PACE_TURN_GAIN_PER_S: Final = 4.0
 """Heading rate per radian of bearing to the target (rad/s per rad), before the limit."""
-PACE_TURN_FIRST_RAD = 70.0 * math.pi / 180.0
+PACE_TURN_FIRST_RAD: Final = 70.0 * math.pi / 180.0
 """Beyond this bearing to its target the dog stops and turns first, as the robot's
 arc follower does (``robot_turn_in_place_deg``'s default)."""
 
@@ -198,10 +199,10 @@ def move_within_limits(
     """
     dx = target_x_m - pace.x_m
     dy = target_y_m - pace.y_m
-    d = math.hypot(dx, dy)
+    d = hypot(dx, dy)
     speed = pace.speed_mps
     yaw = pace.yaw_rad
-    bearing = wrap_angle(math.atan2(dy, dx) - yaw) if d > 1e-6 else 0.0
+    bearing = wrap_angle(atan2(dy, dx) - yaw) if d > 1e-6 else 0.0
     wanted = 0.0
     if d >= 0.02 and abs(bearing) < PACE_TURN_FIRST_RAD:
         wanted = min(limits.speed_mps, math.sqrt(2.0 * limits.accel_mps2 * d)) * math.cos(bearing)
@@ -245,19 +246,19 @@ def choose_distract_goal(
     s = math.sin(T_VP.yaw_rad)
     vx = c * px - s * py
     vy = s * px + c * py
-    length = math.hypot(vx, vy)
+    length = hypot(vx, vy)
     ex, ey = ux + vx, uy + vy
     snap = params.goal_snap_radius_m
     candidates = []
     for goal in city.goals:  # type: ignore[attr-defined]
-        d = math.hypot(goal.x_m - ex, goal.y_m - ey)
+        d = hypot(goal.x_m - ex, goal.y_m - ey)
         if d <= snap:
             candidates.append((d, goal))
     candidates.sort(key=lambda item: item[0])
     for _, goal in candidates:
         gx = goal.x_m - ux
         gy = goal.y_m - uy
-        gd = math.hypot(gx, gy)
+        gd = hypot(gx, gy)
         if gd < 1e-6 or city.ray_free_distance(ux, uy, gx, gy, gd) >= gd - 0.3:  # type: ignore[attr-defined]
             return DistractGoal(float(goal.x_m), float(goal.y_m), "object", goal.name, goal.kind)
     if length < 1e-6:
@@ -275,7 +276,7 @@ def move_dog(
     """Move toward the target within the dog's speed and acceleration limits."""
     dx = target_x_m - dog.x_m
     dy = target_y_m - dog.y_m
-    d = math.hypot(dx, dy)
+    d = hypot(dx, dy)
     accel = params.dog_accel_mps2
     # Fastest speed from which the dog can still stop at the target.
     wanted = min(params.dog_speed_mps, math.sqrt(2.0 * accel * d))
@@ -287,7 +288,7 @@ def move_dog(
     if d > 1e-9:
         x = dog.x_m + dx / d * travel
         y = dog.y_m + dy / d * travel
-        yaw = math.atan2(dy, dx) if travel > 1e-4 else dog.yaw_rad
+        yaw = atan2(dy, dx) if travel > 1e-4 else dog.yaw_rad
     else:
         x, y, yaw = dog.x_m, dog.y_m, dog.yaw_rad
     return DogState(
@@ -325,7 +326,7 @@ class DogMemory(NamedTuple):
     goal_P: tuple[float, float] | None = None
 
 
-NO_MEMORY = DogMemory()
+NO_MEMORY: Final = DogMemory()
 
 
 class Dog:
@@ -429,7 +430,7 @@ class Dog:
             memory = memory._replace(goal_P=held.goal_P)
             dog = dog._replace(goal_name=goal.name, goal_kind=goal.kind, memory=memory)
         # Distracting: back to follow once at the goal (or given up) and the user is safe.
-        arrived = math.hypot(dog.target_x_m - dog.x_m, dog.target_y_m - dog.y_m) < ARRIVE_M
+        arrived = hypot(dog.target_x_m - dog.x_m, dog.target_y_m - dog.y_m) < ARRIVE_M
         if (
             not ctx.resetting
             and not ctx.guidance_wanted

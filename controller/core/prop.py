@@ -17,16 +17,18 @@ same distance.
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from controller.core.events import EV_DOG_MODE, Event
+from controller.core.mathfns import hypot
 from controller.core.params import stage_param
 from controller.core.stages import ObjectInput, ObjectState, ObjectUpdate
 
 __all__ = ["HOLD", "IDLE", "StaticProp"]
 
-HOLD = "hold"
-IDLE = "idle"
-SWITCH_MARGIN_M = 1.0
+HOLD: Final = "hold"
+IDLE: Final = "idle"
+SWITCH_MARGIN_M: Final = 1.0
 """Another prop must be this much nearer (m, frame V) to take over the robot."""
 
 
@@ -67,7 +69,7 @@ class StaticProp:
         for goal in getattr(ctx.city, "goals", ()):
             if goal.kind != kind:
                 continue
-            d = math.hypot(goal.x_m - ux, goal.y_m - uy)
+            d = hypot(goal.x_m - ux, goal.y_m - uy)
             if state is not None and goal.name == state.goal_name:
                 held_d = d
             if d < best_d:

@@ -19,9 +19,10 @@ inject ``delta = -s * magnitude``.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Final
 
 from controller.core.frames import wrap_angle
+from controller.core.mathfns import atan2, hypot
 from controller.core.params import Params
 from controller.core.stages import RedirectInput, Redirection, Redirector
 
@@ -36,14 +37,14 @@ __all__ = [
     "distraction_boost",
 ]
 
-DEG = math.pi / 180.0
+DEG: Final = math.pi / 180.0
 
-INJECT_NONE = 0
-INJECT_ROTATION = 1
-INJECT_CURVATURE = 2
+INJECT_NONE: Final = 0
+INJECT_ROTATION: Final = 1
+INJECT_CURVATURE: Final = 2
 
 
-NO_REDIRECTION = Redirection(0.0, INJECT_NONE, None)
+NO_REDIRECTION: Final = Redirection(0.0, INJECT_NONE, None)
 
 
 class NoRedirector:
@@ -75,7 +76,7 @@ class SteerToCenter:
         dy = ty - y_m
         cross = hx * dy - hy * dx
         dot = hx * dx + hy * dy
-        bearing = math.atan2(abs(cross), dot)  # unsigned angle heading -> target, [0, pi]
+        bearing = atan2(abs(cross), dot)  # unsigned angle heading -> target, [0, pi]
         if bearing > params.bearing_threshold_deg * DEG:
             # Centre (nearly) behind: steer toward a temporary target off to the
             # side the centre is on (left when exactly behind), as OpenRDW does.
@@ -87,8 +88,8 @@ class SteerToCenter:
             dy = ty - y_m
             cross = hx * dy - hy * dx
             dot = hx * dx + hy * dy
-            bearing = math.atan2(abs(cross), dot)
-        distance = math.hypot(dx, dy)
+            bearing = atan2(abs(cross), dot)
+        distance = hypot(dx, dy)
         steer = 1.0 if cross >= 0.0 else -1.0  # +1: the target is to the left
 
         curvature = 0.0

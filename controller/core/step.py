@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Final, NamedTuple
 
 from controller.core import registry, resets
 from controller.core.clearance import (
@@ -72,6 +72,7 @@ from controller.core.frames import (
     wrap_angle,
 )
 from controller.core.leash import SLACK, LeashForce, leash_force, max_stretch_m
+from controller.core.mathfns import hypot, isfinite
 from controller.core.params import Params
 from controller.core.proxy import behind_own_user, keep_apart, leash_reach_m, robot_target
 from controller.core.redirection import INJECT_NONE
@@ -105,11 +106,11 @@ __all__ = [
     "step_agents",
 ]
 
-DEG = math.pi / 180.0
-INJECT_RESET = 3
-LINE_OF_SIGHT_MARGIN_M = 0.05
+DEG: Final = math.pi / 180.0
+INJECT_RESET: Final = 3
+LINE_OF_SIGHT_MARGIN_M: Final = 0.05
 """Clearance the straight robot-goal line must keep in a non-convex room."""
-USER_RADIUS_M = 0.25
+USER_RADIUS_M: Final = 0.25
 """A standing adult's footprint as a circle (shoulder width ~0.45 m, so ~0.25 m
 radius): a robot keeps its body this far plus its own radius from another user."""
 
@@ -174,10 +175,10 @@ class State(NamedTuple):
     robot_vxy: tuple[float, float] = (0.0, 0.0)
 
 
-ROBOT_VELOCITY_TAU_S = 0.1
+ROBOT_VELOCITY_TAU_S: Final = 0.1
 """Time constant of the low-pass on the tracked robot's velocity: 2 mm tracker noise
 per 90 Hz tick is 0.18 m/s differentiated, about 0.04 m/s after it."""
-ROBOT_JUMP_M = 0.25
+ROBOT_JUMP_M: Final = 0.25
 """A tracked robot that moved farther than this in one tick jumped (tracking lost and
 found): its velocity estimate restarts at zero."""
 
@@ -202,7 +203,7 @@ class Others(NamedTuple):
     robots_vxy: tuple[tuple[float, float], ...] = NO_XY
 
 
-NO_OTHERS = Others()
+NO_OTHERS: Final = Others()
 
 
 class Pipeline(NamedTuple):
@@ -280,7 +281,7 @@ def initial_state(world: World, T_VP: Transform2 | None = None, user_id: str = "
 
 
 def _finite_pose(pose: Pose2) -> bool:
-    return math.isfinite(pose.x_m) and math.isfinite(pose.y_m) and math.isfinite(pose.yaw_rad)
+    return isfinite(pose.x_m) and isfinite(pose.y_m) and isfinite(pose.yaw_rad)
 
 
 def _approaching_user(
@@ -294,7 +295,7 @@ def _approaching_user(
     for ox, oy in others_xy:
         dx = ox - x
         dy = oy - y
-        d = math.hypot(dx, dy)
+        d = hypot(dx, dy)
         if d < best_d and c * dx + s * dy > 0.0:
             best, best_d = (ox, oy), d
     return best
@@ -345,7 +346,7 @@ def step(
             state.dog,
             user_id=uid,
         )
-    if not (dt_s > 0.0 and math.isfinite(dt_s)):
+    if not (dt_s > 0.0 and isfinite(dt_s)):
         dt_s = 0.0
 
     stages = pipeline(params)
@@ -443,7 +444,7 @@ def step(
             moved = 0.0
             turned = 0.0
         else:
-            moved = math.hypot(x - previous.x_m, y - previous.y_m)
+            moved = hypot(x - previous.x_m, y - previous.y_m)
             turned = wrap_angle(yaw - previous.yaw_rad)
         decision = stages.redirector.redirect(
             RedirectInput(
@@ -494,7 +495,7 @@ def step(
         moving = (
             previous is not None
             and dt_s > 0.0
-            and math.hypot(x - previous.x_m, y - previous.y_m) > FOLLOW_MOVE_MPS * dt_s
+            and hypot(x - previous.x_m, y - previous.y_m) > FOLLOW_MOVE_MPS * dt_s
         )
         obj = stages.object_of_interest
         robot = inputs.robot
@@ -533,8 +534,8 @@ def step(
         rc_now = math.nan
         if robot is not None:
             sx, sy = transform_point_inverse(T, dog.x_m, dog.y_m)
-            rc_now = math.hypot(robot.x_m - sx, robot.y_m - sy)
-        walking = math.hypot(trigger.vx_mps, trigger.vy_mps) >= params.movement_threshold_mps
+            rc_now = hypot(robot.x_m - sx, robot.y_m - sy)
+        walking = hypot(trigger.vx_mps, trigger.vy_mps) >= params.movement_threshold_mps
         target = robot_target(
             T,
             dog.x_m,
@@ -655,7 +656,7 @@ def step(
                     others.robots_xy,
                     clearance,
                 )
-            rc_error = math.hypot(robot.x_m - r_star[0], robot.y_m - r_star[1])
+            rc_error = hypot(robot.x_m - r_star[0], robot.y_m - r_star[1])
             if leashed:
                 leash = leash_force(
                     hand.x_m,
@@ -759,7 +760,7 @@ def _robot_motion(
         return robot, (0.0, 0.0)
     dx = robot.x_m - previous.x_m
     dy = robot.y_m - previous.y_m
-    if math.hypot(dx, dy) > ROBOT_JUMP_M:
+    if hypot(dx, dy) > ROBOT_JUMP_M:
         return robot, (0.0, 0.0)
     alpha = 1.0 - math.exp(-dt_s / ROBOT_VELOCITY_TAU_S)
     vx, vy = state.robot_vxy

@@ -25,8 +25,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
+from controller.core.mathfns import hypot
 from controller.core.room import Room
 
 __all__ = [
@@ -38,7 +39,7 @@ __all__ = [
     "walls_of",
 ]
 
-VERTEX_TOLERANCE_DEG = 1.0
+VERTEX_TOLERANCE_DEG: Final = 1.0
 """OpenRDW's ``toleranceAngleError``: a vertex ahead counts below 90° - 1°."""
 
 _PARALLEL = 1e-3
@@ -66,7 +67,7 @@ def walls_of(room: Room) -> Walls:
             bx, by = ring[(i + 1) % len(ring)]
             ex = bx - ax
             ey = by - ay
-            length = math.hypot(ex, ey)
+            length = hypot(ex, ey)
             segments.append((ax, ay, ex, ey, length, -ey / length, ex / length))
             vertices.append((ax, ay))
     return Walls(tuple(segments), tuple(vertices), tuple(rings))

@@ -49,8 +49,10 @@ ELEGOO Smart Robot Car V4 figures (:data:`ELEGOO_V4`)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import Final
+
+from controller.core.mathfns import isfinite
 
 __all__ = [
     "COMMAND_MAX",
@@ -64,10 +66,10 @@ __all__ = [
     "speed_of_command_mps",
 ]
 
-COMMAND_MAX = 127
+COMMAND_MAX: Final = 127
 """Largest wire command magnitude (int8, symmetric: -128 is never sent)."""
 
-DUTY_MAX = 255
+DUTY_MAX: Final = 255
 """Full-scale PWM duty of the AVR's 8-bit timers (``analogWrite``)."""
 
 
@@ -89,15 +91,15 @@ class WheelMapping:
     min_speed_mps: float = 0.005
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.max_wheel_speed_mps) and self.max_wheel_speed_mps > 0.0):
+        if not (isfinite(self.max_wheel_speed_mps) and self.max_wheel_speed_mps > 0.0):
             raise ValueError(f"max_wheel_speed_mps must be > 0, got {self.max_wheel_speed_mps!r}")
         if not 0.0 <= self.deadband_fraction < 1.0:
             raise ValueError(f"deadband_fraction must be in [0, 1), got {self.deadband_fraction!r}")
-        if not (math.isfinite(self.wheel_separation_m) and self.wheel_separation_m > 0.0):
+        if not (isfinite(self.wheel_separation_m) and self.wheel_separation_m > 0.0):
             raise ValueError(f"wheel_separation_m must be > 0, got {self.wheel_separation_m!r}")
 
 
-ELEGOO_V4 = WheelMapping()
+ELEGOO_V4: Final = WheelMapping()
 """The ELEGOO Smart Robot Car V4 (estimates; see the module docstring)."""
 
 
@@ -107,7 +109,7 @@ def mps_to_command(speed_mps: float, mapping: WheelMapping = ELEGOO_V4) -> int:
     Non-finite speeds give 0 (stop); speeds beyond ``max_wheel_speed_mps``
     saturate at ``±COMMAND_MAX``.
     """
-    if not math.isfinite(speed_mps):
+    if not isfinite(speed_mps):
         return 0
     magnitude = abs(speed_mps)
     if magnitude < mapping.min_speed_mps:

@@ -34,19 +34,20 @@ import os
 import threading
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
 from controller.core import city_cache
 from controller.core.errors import InputError
+from controller.core.mathfns import hypot
 
 __all__ = ["EXPLORE_MAX_M", "EXPLORE_MIN_M", "AheadPlanner", "PlanError", "RoutePlanner"]
 
 log = logging.getLogger("ahg.sim.planner")
 
-EXPLORE_MIN_M = 20.0
-EXPLORE_MAX_M = 60.0
+EXPLORE_MIN_M: Final = 20.0
+EXPLORE_MAX_M: Final = 60.0
 """An explore goal is a random walkable point this far from where the walker is (m,
 straight line): a few blocks of the shipped city, a minute or so of walking."""
 
@@ -62,7 +63,7 @@ class _Grid:
     resolution_m: float
 
 
-ROUTE_CACHE_VERSION = 1
+ROUTE_CACHE_VERSION: Final = 1
 """Bump when the search (graph, weights) changes: it is part of the kept search's key."""
 
 
@@ -184,7 +185,7 @@ class RoutePlanner:
                 ok &= free[y0 + dy : y1 + dy, x0:x1] & free[y0:y1, x0 + dx : x1 + dx]
             src = index[y0:y1, x0:x1][ok]
             dst = index[y0 + dy : y1 + dy, x0 + dx : x1 + dx][ok]
-            w = math.hypot(dx, dy)
+            w = hypot(dx, dy)
             rows += [src, dst]
             cols += [dst, src]
             weights += [np.full(src.size, w), np.full(src.size, w)]
@@ -325,11 +326,11 @@ class RoutePlanner:
         return self.center(int(xs[k]), int(ys[k]))
 
 
-AHEAD_GOALS = 6
+AHEAD_GOALS: Final = 6
 """Goals :class:`AheadPlanner` keeps searched near a point: enough that one lies
 :data:`EXPLORE_MIN_M`-:data:`EXPLORE_MAX_M` from any start within a few metres of it."""
 
-AHEAD_GOALS_MAX = 24
+AHEAD_GOALS_MAX: Final = 24
 """At most this many searched goals are kept waiting (each a ~0.5 MB predecessor array
 on the shipped city's grid); the oldest unused one is dropped for a new one."""
 
@@ -416,7 +417,7 @@ class AheadPlanner(RoutePlanner):
         picked: tuple[float, float] | None = None
         with self._lock:
             for k, (goal, _) in enumerate(self._ready):
-                if EXPLORE_MIN_M <= math.hypot(goal[0] - fx, goal[1] - fy) <= EXPLORE_MAX_M:
+                if EXPLORE_MIN_M <= hypot(goal[0] - fx, goal[1] - fy) <= EXPLORE_MAX_M:
                     del self._ready[k]
                     picked = goal
                     break

@@ -11,15 +11,17 @@ from __future__ import annotations
 
 import math
 import random
+from typing import Final
 
 from controller.core.frames import Pose2
+from controller.core.mathfns import isfinite
 from controller.core.wheels import mps_to_command
 from controller.ports.link import LinkHealth
 from controller.sim.robot_physics import RobotModel, RobotState
 
 __all__ = ["WATCHDOG_S", "SimulatedRobotLink"]
 
-WATCHDOG_S = 0.25
+WATCHDOG_S: Final = 0.25
 """Motors stop when no command arrived for this long (as in the firmware)."""
 
 
@@ -55,7 +57,7 @@ class SimulatedRobotLink:
             return
         self.commands_received += 1
         self._since_command_s = 0.0
-        if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
+        if not (isfinite(left_mps) and isfinite(right_mps)):
             self._left_cmd = self._right_cmd = 0
             return
         mapping = self.model.mapping
