@@ -102,6 +102,8 @@ ESTOP_GRACE_S = 0.03
 """A drive frame already on the wire when the e-stop was applied (7.3 ms), with margin."""
 STARTUP_TIMEOUT_S = 180.0
 """How long a controller may take to start a session (liveness, not a timing goal)."""
+RSS_SERIES_EVERY_S = 30.0
+"""The report's ``rss_mb_at``: one RSS sample of each controller process per 30 s."""
 WATCHDOG_LIMIT_S = WATCHDOG_S + PHYSICS_DT_S
 """The firmware's 250 ms watchdog plus one 5 ms physics step of the emulator (its clock)."""
 
@@ -124,6 +126,28 @@ def drive_violations(
     if first_zero is not None and first_zero <= end:
         start = max(start, first_zero)
     return sum(1 for t, left, right in frames if start <= t <= end and (left or right))
+
+
+def rss_series(
+    samples: list[tuple[float, int]], t0_s: float, every_s: float = RSS_SERIES_EVERY_S
+) -> list[list[float]]:
+    """``[[at_s, MB], ...]`` from ``(monotonic s, VmRSS kB)`` samples: the first of each
+    ``every_s`` and the last, ``at_s`` from ``t0_s`` (the faults' clock), so a report
+    places a growth against the faults around it."""
+    series: list[list[float]] = []
+    last_bin = None
+    for t, kb in samples:
+        at_s = t - t0_s
+        b = int(at_s // every_s)
+        if b != last_bin:
+            last_bin = b
+            series.append([round(at_s, 1), round(kb / 1024, 1)])
+    if samples and len(samples) > 1:
+        t, kb = samples[-1]
+        last = [round(t - t0_s, 1), round(kb / 1024, 1)]
+        if series[-1] != last:
+            series.append(last)
+    return series
 
 
 @dataclass(frozen=True, slots=True)
@@ -783,6 +807,7 @@ class Soak:
                         None if start_mb is None or end_mb is None else end_mb - start_mb, 1
                     ),
                     "rss_span_s": round(rss[-1][0] - rss[0][0], 1) if len(rss) > 1 else 0.0,
+                    "rss_mb_at": rss_series(rss, self.t0),
                     "mqtt_rejected": ((inst.last_state or {}).get("mqtt") or {}).get("rejected"),
                     "mqtt_bus": ((inst.last_state or {}).get("mqtt") or {}).get("bus"),
                     "errors": ((inst.last_state or {}).get("counters") or {}).get("errors"),

@@ -65,3 +65,7 @@ def test_short_soak_with_every_fault(tmp_path):
     assert summary["recordings"] >= 2 and summary["recordings_unreadable"] == 0
     assert summary["harness_errors"] == []
     assert summary["rules_held"]
+    # Each controller's RSS over time, on the faults' clock, for placing a growth.
+    for instance in report["instances"]:
+        assert instance["rss_mb_at"], instance
+        assert all(mb > 0 for _, mb in instance["rss_mb_at"])
