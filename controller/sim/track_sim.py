@@ -62,7 +62,8 @@ def _seen(
 def decode_dog(body: dict[str, Any]) -> ObjectState | None:
     """A ``vr/dog`` payload (docs/mqtt.md) as the :class:`ObjectState` the participant
     sees (frame V; ``None`` for ``present: false``). A payload without a finite position,
-    yaw or speed, or with an unknown mode, raises ``ValueError`` naming the field."""
+    yaw or speed, with an unknown mode or an unreadable target or goal raises
+    ``ValueError`` naming the field."""
     if not body.get("present"):
         return None
     try:
@@ -81,12 +82,13 @@ def decode_dog(body: dict[str, Any]) -> ObjectState | None:
         raise ValueError(f"vr/dog: speed_mps must be finite and >= 0, got {speed_mps!r}")
     if mode not in DOG_MODES:
         raise ValueError(f"vr/dog: mode must be one of {sorted(DOG_MODES)}, got {mode!r}")
-    target = body.get("target")
-    tx_m, ty_m = (float(target[0]), float(target[1])) if target else (x_m, y_m)
-    goal = body.get("goal") or {}
-    return ObjectState(
-        x_m, y_m, yaw_rad, speed_mps, mode, 0.0, tx_m, ty_m, goal.get("name"), goal.get("kind")
-    )
+    target, goal = body.get("target"), body.get("goal") or {}
+    try:
+        tx_m, ty_m = (float(target[0]), float(target[1])) if target else (x_m, y_m)
+        goal_name, goal_kind = goal.get("name"), goal.get("kind")
+    except (AttributeError, IndexError, TypeError, ValueError) as exc:
+        raise ValueError(f"vr/dog: target or goal unreadable: {exc!r}") from None
+    return ObjectState(x_m, y_m, yaw_rad, speed_mps, mode, 0.0, tx_m, ty_m, goal_name, goal_kind)
 
 
 class TrackSim:

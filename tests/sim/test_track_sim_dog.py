@@ -43,6 +43,8 @@ def test_the_controllers_payload_decodes_to_the_dog_it_describes():
         ({"speed_mps": -1.0}, "speed_mps must be finite and >= 0"),
         ({"mode": "sleep"}, "mode must be one of"),
         ({"position": "here"}, "vr/dog: position"),
+        ({"target": [1.0]}, "vr/dog: target or goal"),
+        ({"goal": "bench"}, "vr/dog: target or goal"),
     ],
 )
 def test_a_bad_payload_names_its_field(change: dict[str, object], problem: str) -> None:
