@@ -2,6 +2,7 @@
 
 import json
 import signal
+import time
 
 from controller.io.recorder import find_recordings, read_recording
 from controller.study.sessions import summarize_recording
@@ -15,6 +16,7 @@ def test_run_records_each_session(broker, tmp_path):
         f'room = "lab-4x4"\n[mqtt]\nurl = "{broker.url}"\nroom = "{room}"\n[robot]\nport = "mqtt"\n'
     )
     folder = tmp_path / "recordings"
+    started = time.monotonic()
     controller = ahg(
         "run",
         "--config",
@@ -47,6 +49,7 @@ def test_run_records_each_session(broker, tmp_path):
         controller.send_signal(signal.SIGINT)  # a clean stop closes the open recording
         _, err = controller.communicate(timeout=30)
         assert controller.returncode == 0, err
+        ran_s = time.monotonic() - started
     finally:
         if controller.poll() is None:
             controller.kill()
@@ -58,7 +61,7 @@ def test_run_records_each_session(broker, tmp_path):
     assert recording.end["reason"] == "shutdown"
     assert recording.n_ticks > 200
     row = summarize_recording(path)
-    assert 2.0 < row["duration_s"] < 150.0
+    assert 2.0 < row["duration_s"] <= ran_s  # the session lies within the controller's run
     assert row["physical_distance_m"] > 0.5
     assert any(e["kind"] == "session" for e in recording.events)
 

@@ -76,23 +76,29 @@ def test_hello_and_frames(still_rig: LiveXrRig) -> None:
         assert frame["t_s"] == still_rig.controller.snapshot().t_s
         assert frame["hmd"]["position"][:2] == pytest.approx([0.3, -0.2])
         assert frame["redirection"]["matrix"][3] == [0.0, 0.0, 0.0, 1.0]
+        before = time.time()
         ws.send(json.dumps({"type": "sync", "c": 12.5}))
         sync = recv_type(ws, "sync")
+        after = time.time()
         assert sync["c"] == 12.5
-        assert abs(sync["s"] - time.time()) < 5.0
+        assert before <= sync["s"] <= after  # the controller's clock, read while we waited
 
 
 def test_poses_feed_the_tracking_source(still_rig: LiveXrRig) -> None:
     with connect(ws_url(still_rig)) as ws:
         recv_type(ws, "hello")
+        sent = time.monotonic()  # before the pose is stamped
         ws.send(pose_message(hmd=Pose2(1.0, 0.5, 0.3), right=Pose2(0.7, 0.4, 0.0)))
         deadline = time.monotonic() + 10.0
         while still_rig.xr.figures().poses["right"] == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
-    sample = still_rig.source.sample(time.monotonic(), None)
+    now = time.monotonic()
+    sample = still_rig.source.sample(now, None)
     assert sample.hmd == pytest.approx(Pose2(1.0, 0.5, 0.3))
     assert sample.leash == pytest.approx(Pose2(0.7, 0.4, 0.0))  # leash_hand="right"
-    assert sample.hmd_age_s < 5.0
+    # Its age is the time since it was stamped, however long this machine took: no more
+    # than the time since it was sent (10 ms for mapping the wall clock onto monotonic).
+    assert -0.01 <= sample.hmd_age_s <= now - sent + 0.01
     figures = still_rig.xr.figures()
     assert figures.poses == {"hmd": 1, "left": 0, "right": 1}
     assert figures.rejected == 0
