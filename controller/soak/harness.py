@@ -102,6 +102,10 @@ ESTOP_GRACE_S = 0.03
 """A drive frame already on the wire when the e-stop was applied (7.3 ms), with margin."""
 STARTUP_TIMEOUT_S = 180.0
 """How long a controller may take to start a session (liveness, not a timing goal)."""
+RSS_SETTLE_S = 30.0
+"""A process's RSS growth is counted from its first sample this long after its session
+started: start-up (imports, the first session's caches) takes 10-30 s to reach its
+plateau on a loaded machine, and is not growth (docs/reliability.md)."""
 RSS_SERIES_EVERY_S = 30.0
 """The report's ``rss_mb_at``: one RSS sample of each controller process per 30 s."""
 WATCHDOG_LIMIT_S = WATCHDOG_S + PHYSICS_DT_S
@@ -126,6 +130,19 @@ def drive_violations(
     if first_zero is not None and first_zero <= end:
         start = max(start, first_zero)
     return sum(1 for t, left, right in frames if start <= t <= end and (left or right))
+
+
+def settled_rss(
+    samples: list[tuple[float, int]], started_s: float, session_s: float | None
+) -> list[tuple[float, int]]:
+    """The samples growth is counted over: from :data:`RSS_SETTLE_S` after the session
+    started (never before 10 s after the spawn). A process that never started a session,
+    or died before settling, is counted from 10 s after its spawn."""
+    since = started_s + 10.0
+    if session_s is not None:
+        since = max(since, session_s + RSS_SETTLE_S)
+    settled = [(t, kb) for t, kb in samples if t >= since]
+    return settled or [(t, kb) for t, kb in samples if t >= started_s + 10.0]
 
 
 def rss_series(
@@ -169,9 +186,13 @@ class _Instance:
     number: int
     proc: subprocess.Popen[bytes]
     started_s: float
+    started_unix_s: float
+    """When it was spawned, on the clock of the ``t`` its states carry."""
     ended_s: float | None = None
     killed: bool = False
     rss_kb: list[tuple[float, int]] = field(default_factory=list)
+    session_s: float | None = None
+    """When its first state with a running session arrived (monotonic)."""
     last_state: dict[str, Any] | None = None
     first_loop_after_1s: dict[str, Any] | None = None
 
@@ -291,7 +312,7 @@ class Soak:
         argv += ["--console-host", "127.0.0.1", "--console-port", str(self.console_port)]
         proc = subprocess.Popen(argv, stdout=log, stderr=log, env=env)
         log.close()
-        inst = _Instance(len(self.instances) + 1, proc, time.monotonic())
+        inst = _Instance(len(self.instances) + 1, proc, time.monotonic(), time.time())
         self.instances.append(inst)
         return inst
 
@@ -304,7 +325,9 @@ class Soak:
         now = time.monotonic()
         self.state_t = now
         inst = self.current
-        if inst.ended_s is not None:
+        if inst.ended_s is not None or not float(body["t"]) >= inst.started_unix_s:
+            # A state stamped before this process was spawned is the killed one's, which a
+            # loaded broker can deliver seconds late: it is not this process's session.
             return
         inst.last_state = {
             "t": now,
@@ -315,6 +338,8 @@ class Soak:
             "running": body["session"]["running"],
             "estop": body.get("estop"),
         }
+        if inst.session_s is None and inst.last_state["running"]:
+            inst.session_s = now
         if (
             inst.first_loop_after_1s is None
             and now - inst.started_s > 1.0
@@ -788,7 +813,8 @@ class Soak:
         for inst in self.instances:
             loop = (inst.last_state or {}).get("loop") or {}
             rss = [(t, kb) for t, kb in inst.rss_kb if t - inst.started_s >= 10.0]
-            start_mb = rss[0][1] / 1024 if rss else None
+            settled = settled_rss(inst.rss_kb, inst.started_s, inst.session_s)
+            start_mb = settled[0][1] / 1024 if settled else None
             end_mb = rss[-1][1] / 1024 if rss else None
             end = inst.ended_s or time.monotonic()
             instances.append(
@@ -801,12 +827,15 @@ class Soak:
                     "overruns_after_1s": loop.get("overruns_after_1s"),
                     "jitter_p99_ms": loop.get("jitter_p99_ms"),
                     "max_tick_ms": _r(loop.get("max_tick_ms"), 3),
+                    "rss_10s_mb": _r(rss[0][1] / 1024 if rss else None, 1),
                     "rss_start_mb": _r(start_mb, 1),
                     "rss_end_mb": _r(end_mb, 1),
                     "rss_growth_mb": _r(
                         None if start_mb is None or end_mb is None else end_mb - start_mb, 1
                     ),
-                    "rss_span_s": round(rss[-1][0] - rss[0][0], 1) if len(rss) > 1 else 0.0,
+                    "rss_span_s": (
+                        round(settled[-1][0] - settled[0][0], 1) if len(settled) > 1 else 0.0
+                    ),
                     "rss_mb_at": rss_series(rss, self.t0),
                     "mqtt_rejected": ((inst.last_state or {}).get("mqtt") or {}).get("rejected"),
                     "mqtt_bus": ((inst.last_state or {}).get("mqtt") or {}).get("bus"),
