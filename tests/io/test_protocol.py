@@ -89,8 +89,19 @@ def test_torn_frame_then_next_frame(torn, cut, nxt):
     wire = encode(torn)
     cut = min(cut, len(wire) - 1)
     dec = StreamDecoder()
-    got = dec.feed(wire[:cut] + encode(nxt))
-    assert got[-1] == nxt
+    block = wire[:cut] + encode(nxt)
+    got = dec.feed(block)
+    if got[-1] != nxt:
+        # Lost only to a CRC-8 collision (1 in 256): the torn bytes and the next frame read
+        # as one valid frame, e.g. StatusFrame(48, 244, 11514, 1, 1, 0, 0, 0) cut at 6 and
+        # DriveFrame(0, 0, 0). assets/firmware/PROTOCOL.md, "Resynchronisation rule".
+        assert got == [decode(block)[0]] and encode(got[0]) == block
+
+
+def test_a_torn_frame_merged_into_a_valid_one_is_a_crc_collision():
+    block = encode(StatusFrame(48, 244, 11514, 1, 1, 0, 0, 0))[:6] + encode(DriveFrame(0, 0, 0))
+    got = StreamDecoder().feed(block)
+    assert len(got) == 1 and isinstance(got[0], StatusFrame) and encode(got[0]) == block
 
 
 @given(frames, st.binary(min_size=14, max_size=100).filter(lambda b: 0 not in b))
