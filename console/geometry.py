@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from controller.core.frames import Transform2, wxyz_from_yaw
+from controller.core.frames import Pose2, Transform2, wxyz_from_yaw
 
 __all__ = [
     "TENSION_COLORS",
@@ -130,7 +130,7 @@ def polyline_segments(points: npt.ArrayLike) -> npt.NDArray[np.float32]:
 
 
 def arc_points(
-    pose: tuple[float, float, float],
+    pose: Pose2 | tuple[float, float, float],
     curvature_per_m: float,
     length_m: float,
     *,
@@ -139,11 +139,11 @@ def arc_points(
 ) -> npt.NDArray[np.float32]:
     """``n`` points along the arc a differential drive follows at constant curvature.
 
-    Starts at ``pose`` (x_m, y_m, yaw_rad; a ``Pose2`` will do) and runs
+    Starts at ``pose`` (a ``Pose2``, or a tuple ``(x_m, y_m, yaw_rad)``) and runs
     ``length_m`` (negative: backwards);
     curvature is ``1/r``, positive turning left (``DriveCommand``). Shape ``(n, 3)``.
     """
-    x_m, y_m, yaw_rad = pose
+    x_m, y_m, yaw_rad = (pose.x_m, pose.y_m, pose.yaw_rad) if isinstance(pose, Pose2) else pose
     s = np.linspace(0.0, length_m, n)
     k = curvature_per_m
     if abs(k) < 1e-6:

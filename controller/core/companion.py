@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Final, NamedTuple
+from typing import Final
 
 from controller.core.events import EV_DOG_MODE, EV_GUIDANCE, Event
 from controller.core.frames import (
@@ -314,7 +314,7 @@ def held_to(
     return within_disc(point_xy[0], point_xy[1], anchor_xy[0], anchor_xy[1], gap_m)
 
 
-class DogMemory(NamedTuple):
+class DogMemory(Value):
     """The dog's own state beyond its pose in V (``ObjectState.memory``).
 
     ``pace``: its motion in P when paced within the robot's limits (``None``
@@ -322,8 +322,18 @@ class DogMemory(NamedTuple):
     room (``distract_goal_frame = "P"``), ``None`` otherwise.
     """
 
-    pace: PaceState | None = None
-    goal_P: tuple[float, float] | None = None
+    _fields = ("pace", "goal_P")
+    __slots__ = _fields
+    pace: Final[PaceState | None]
+    goal_P: Final[tuple[float, float] | None]
+
+    def __init__(
+        self,
+        pace: PaceState | None = None,
+        goal_P: tuple[float, float] | None = None,
+    ) -> None:
+        self.pace = pace
+        self.goal_P = goal_P
 
 
 NO_MEMORY: Final = DogMemory()

@@ -15,9 +15,10 @@ Quaternions are ``wxyz`` (viser's convention).
 from __future__ import annotations
 
 import math
-from typing import Final, NamedTuple
+from typing import Final
 
 from controller.core.mathfns import atan2, hypot
+from controller.core.values import Value
 
 __all__ = [
     "Pose2",
@@ -57,12 +58,22 @@ def within_disc(
     return centre_x_m + dx * radius_m / d, centre_y_m + dy * radius_m / d
 
 
-class Pose2(NamedTuple):
-    """A planar pose: position (m) and yaw (rad, CCW from +x) in some frame."""
+class Pose2(Value):
+    """A planar pose: position (m) and yaw (rad, CCW from +x) in some frame.
 
-    x_m: float
-    y_m: float
-    yaw_rad: float
+    A native value class (:class:`~controller.core.values.Value`), not a tuple: read
+    it by field (``pose.x_m``), not by unpacking or index."""
+
+    _fields = ("x_m", "y_m", "yaw_rad")
+    __slots__ = _fields
+    x_m: Final[float]
+    y_m: Final[float]
+    yaw_rad: Final[float]
+
+    def __init__(self, x_m: float, y_m: float, yaw_rad: float) -> None:
+        self.x_m = x_m
+        self.y_m = y_m
+        self.yaw_rad = yaw_rad
 
     @property
     def xy(self) -> tuple[float, float]:
@@ -73,15 +84,22 @@ class Pose2(NamedTuple):
         return (math.cos(self.yaw_rad), math.sin(self.yaw_rad))
 
 
-class Transform2(NamedTuple):
+class Transform2(Value):
     """Rigid planar transform ``T_AB`` mapping frame ``B`` coordinates to ``A``.
 
-    ``p_A = R(yaw_rad) p_B + (x_m, y_m)``.
+    ``p_A = R(yaw_rad) p_B + (x_m, y_m)``. A native value class, like :class:`Pose2`.
     """
 
-    yaw_rad: float = 0.0
-    x_m: float = 0.0
-    y_m: float = 0.0
+    _fields = ("yaw_rad", "x_m", "y_m")
+    __slots__ = _fields
+    yaw_rad: Final[float]
+    x_m: Final[float]
+    y_m: Final[float]
+
+    def __init__(self, yaw_rad: float = 0.0, x_m: float = 0.0, y_m: float = 0.0) -> None:
+        self.yaw_rad = yaw_rad
+        self.x_m = x_m
+        self.y_m = y_m
 
     @staticmethod
     def identity() -> Transform2:
@@ -135,10 +153,9 @@ class Transform2(NamedTuple):
 def transform_point(T: Transform2, x_m: float, y_m: float) -> tuple[float, float]:
     """``T.apply(x_m, y_m)``: a point from ``B`` to ``A``.
 
-    The per-tick code calls these functions rather than :class:`Transform2`'s
-    methods: compiled, a ``NamedTuple``'s method is looked up by name on each call
-    and its floats are boxed, while a function is a native call
-    (docs/architecture.md, "Compiled core")."""
+    :class:`Transform2`'s methods call these functions (the per-tick code calls them
+    directly: it did while ``Transform2`` was a ``NamedTuple``, whose methods compiled
+    code looks up by name; docs/architecture.md, "Compiled core")."""
     c = math.cos(T.yaw_rad)
     s = math.sin(T.yaw_rad)
     return (c * x_m - s * y_m + T.x_m, s * x_m + c * y_m + T.y_m)

@@ -42,7 +42,7 @@ import math
 from collections.abc import Mapping
 from typing import Any, Final
 
-from controller.core.frames import wrap_angle
+from controller.core.frames import Pose2, wrap_angle
 from controller.core.mathfns import hypot
 from controller.core.redirection import INJECT_CURVATURE, INJECT_ROTATION
 from controller.core.step import INJECT_RESET, Outputs
@@ -128,9 +128,7 @@ class SessionMetrics:
         self.detectable_rad = [0.0, 0.0]
         self.detectable_distract_rad = [0.0, 0.0]
 
-    def add(
-        self, out: Outputs, dt_s: float, robot_P: tuple[float, float, float] | None = None
-    ) -> None:
+    def add(self, out: Outputs, dt_s: float, robot_P: Pose2 | None = None) -> None:
         """Account one tick of ``dt_s`` seconds ending with ``out``; ``robot_P`` is the
         tracked robot pose the step saw (``Inputs.robot``), if any."""
         if self.start_t_s is None:
@@ -140,7 +138,7 @@ class SessionMetrics:
         dog = out.dog
         user_P = out.user_P
         user_V = out.user_V
-        rx, ry = (math.nan, math.nan) if robot_P is None else (robot_P[0], robot_P[1])
+        rx, ry = (math.nan, math.nan) if robot_P is None else (robot_P.x_m, robot_P.y_m)
         if user_P is None or user_V is None:
             self.add_tick(
                 dt_s,

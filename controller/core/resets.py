@@ -24,12 +24,13 @@ is exact at the end, whatever the tick rate.
 from __future__ import annotations
 
 import math
-from typing import Final, NamedTuple
+from typing import Final
 
 from controller.core.frames import TAU, wrap_angle
 from controller.core.mathfns import atan2, hypot
 from controller.core.room import Room
 from controller.core.stages import ResetInput
+from controller.core.values import Value
 
 __all__ = [
     "FreezeTurn",
@@ -42,7 +43,7 @@ __all__ = [
 ]
 
 
-class ResetState(NamedTuple):
+class ResetState(Value):
     """An active reset.
 
     ``target_yaw_rad`` is the physical heading the user must turn to (toward
@@ -52,15 +53,49 @@ class ResetState(NamedTuple):
     ``virtual_yaw0_rad`` the virtual heading to preserve.
     """
 
-    kind: str
-    started_t_s: float
-    target_yaw_rad: float
-    direction: float
-    required_rad: float
-    progress_rad: float
-    virtual_yaw0_rad: float
-    last_yaw_rad: float
-    manual: bool
+    _fields = (
+        "kind",
+        "started_t_s",
+        "target_yaw_rad",
+        "direction",
+        "required_rad",
+        "progress_rad",
+        "virtual_yaw0_rad",
+        "last_yaw_rad",
+        "manual",
+    )
+    __slots__ = _fields
+    kind: Final[str]
+    started_t_s: Final[float]
+    target_yaw_rad: Final[float]
+    direction: Final[float]
+    required_rad: Final[float]
+    progress_rad: Final[float]
+    virtual_yaw0_rad: Final[float]
+    last_yaw_rad: Final[float]
+    manual: Final[bool]
+
+    def __init__(
+        self,
+        kind: str,
+        started_t_s: float,
+        target_yaw_rad: float,
+        direction: float,
+        required_rad: float,
+        progress_rad: float,
+        virtual_yaw0_rad: float,
+        last_yaw_rad: float,
+        manual: bool,
+    ) -> None:
+        self.kind = kind
+        self.started_t_s = started_t_s
+        self.target_yaw_rad = target_yaw_rad
+        self.direction = direction
+        self.required_rad = required_rad
+        self.progress_rad = progress_rad
+        self.virtual_yaw0_rad = virtual_yaw0_rad
+        self.last_yaw_rad = last_yaw_rad
+        self.manual = manual
 
 
 def wants_reset(

@@ -24,10 +24,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Final, NamedTuple
+from typing import Final
 
 from controller.core.frames import Pose2, Transform2, transform_point, wrap_angle
 from controller.core.mathfns import isfinite
+from controller.core.values import Value
 
 __all__ = [
     "AVATAR",
@@ -44,32 +45,88 @@ DOG: Final = "dog"
 """A :class:`ShownBody` that is another user's robot, drawn as that user's dog."""
 
 
-class ShownBody(NamedTuple):
+class ShownBody(Value):
     """One body drawn in a viewer's VE: whose (``user_id``), what (``kind``:
     :data:`AVATAR` or :data:`DOG`), its pose (m, rad) and velocity (m/s), all in the
     *viewer's* frame V."""
 
-    user_id: str
-    kind: str
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    vx_mps: float
-    vy_mps: float
+    _fields = (
+        "user_id",
+        "kind",
+        "x_m",
+        "y_m",
+        "yaw_rad",
+        "vx_mps",
+        "vy_mps",
+    )
+    __slots__ = _fields
+    user_id: Final[str]
+    kind: Final[str]
+    x_m: Final[float]
+    y_m: Final[float]
+    yaw_rad: Final[float]
+    vx_mps: Final[float]
+    vy_mps: Final[float]
+
+    def __init__(
+        self,
+        user_id: str,
+        kind: str,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        vx_mps: float,
+        vy_mps: float,
+    ) -> None:
+        self.user_id = user_id
+        self.kind = kind
+        self.x_m = x_m
+        self.y_m = y_m
+        self.yaw_rad = yaw_rad
+        self.vx_mps = vx_mps
+        self.vy_mps = vy_mps
 
 
-class TrackedUser(NamedTuple):
+class TrackedUser(Value):
     """One user of the room as tracked (frame P): the head pose (``None``: not
     tracked), its walking velocity (m/s), and their robot's pose (``None``: no robot
     or not tracked) and velocity (m/s)."""
 
-    user_id: str
-    hmd: Pose2 | None
-    vx_mps: float = 0.0
-    vy_mps: float = 0.0
-    robot: Pose2 | None = None
-    robot_vx_mps: float = 0.0
-    robot_vy_mps: float = 0.0
+    _fields = (
+        "user_id",
+        "hmd",
+        "vx_mps",
+        "vy_mps",
+        "robot",
+        "robot_vx_mps",
+        "robot_vy_mps",
+    )
+    __slots__ = _fields
+    user_id: Final[str]
+    hmd: Final[Pose2 | None]
+    vx_mps: Final[float]
+    vy_mps: Final[float]
+    robot: Final[Pose2 | None]
+    robot_vx_mps: Final[float]
+    robot_vy_mps: Final[float]
+
+    def __init__(
+        self,
+        user_id: str,
+        hmd: Pose2 | None,
+        vx_mps: float = 0.0,
+        vy_mps: float = 0.0,
+        robot: Pose2 | None = None,
+        robot_vx_mps: float = 0.0,
+        robot_vy_mps: float = 0.0,
+    ) -> None:
+        self.user_id = user_id
+        self.hmd = hmd
+        self.vx_mps = vx_mps
+        self.vy_mps = vy_mps
+        self.robot = robot
+        self.robot_vx_mps = robot_vx_mps
+        self.robot_vy_mps = robot_vy_mps
 
 
 def shown_body(

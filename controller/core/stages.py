@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Final, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, Final, Protocol
 
 from controller.core.frames import Pose2, Transform2
 from controller.core.mathfns import isfinite
@@ -60,7 +60,7 @@ __all__ = [
 NO_XY: tuple[tuple[float, float], ...] = ()
 
 
-class RedirectInput(NamedTuple):
+class RedirectInput(Value):
     """What a redirector sees for one user in one tick.
 
     ``x_m, y_m, yaw_rad``: the user's tracked pose in P; ``moved_m`` and
@@ -70,20 +70,60 @@ class RedirectInput(NamedTuple):
     tick (steer-to-center's distraction boost, docs/guidance.md).
     """
 
-    params: "Params"
-    room: "Room"
-    t_s: float
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    moved_m: float
-    turned_rad: float
-    dt_s: float
-    others_xy: tuple[tuple[float, float], ...] = NO_XY
-    distracting: bool = False
+    _fields = (
+        "params",
+        "room",
+        "t_s",
+        "x_m",
+        "y_m",
+        "yaw_rad",
+        "moved_m",
+        "turned_rad",
+        "dt_s",
+        "others_xy",
+        "distracting",
+    )
+    __slots__ = _fields
+    params: Final["Params"]
+    room: Final["Room"]
+    t_s: Final[float]
+    x_m: Final[float]
+    y_m: Final[float]
+    yaw_rad: Final[float]
+    moved_m: Final[float]
+    turned_rad: Final[float]
+    dt_s: Final[float]
+    others_xy: Final[tuple[tuple[float, float], ...]]
+    distracting: Final[bool]
+
+    def __init__(
+        self,
+        params: "Params",
+        room: "Room",
+        t_s: float,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        moved_m: float,
+        turned_rad: float,
+        dt_s: float,
+        others_xy: tuple[tuple[float, float], ...] = NO_XY,
+        distracting: bool = False,
+    ) -> None:
+        self.params = params
+        self.room = room
+        self.t_s = t_s
+        self.x_m = x_m
+        self.y_m = y_m
+        self.yaw_rad = yaw_rad
+        self.moved_m = moved_m
+        self.turned_rad = turned_rad
+        self.dt_s = dt_s
+        self.others_xy = others_xy
+        self.distracting = distracting
 
 
-class Redirection(NamedTuple):
+class Redirection(Value):
     """One tick's decision.
 
     ``delta_rad`` is the rotation to inject into ``T_VP`` about the user's
@@ -95,11 +135,27 @@ class Redirection(NamedTuple):
     user walks against the gradient: 0.14), so the physical step shrinks.
     """
 
-    delta_rad: float
-    kind: int
-    memory: Any
-    target_xy: tuple[float, float] | None = None
-    translation_gain: float = 0.0
+    _fields = ("delta_rad", "kind", "memory", "target_xy", "translation_gain")
+    __slots__ = _fields
+    delta_rad: Final[float]
+    kind: Final[int]
+    memory: Final[Any]
+    target_xy: Final[tuple[float, float] | None]
+    translation_gain: Final[float]
+
+    def __init__(
+        self,
+        delta_rad: float,
+        kind: int,
+        memory: Any,
+        target_xy: tuple[float, float] | None = None,
+        translation_gain: float = 0.0,
+    ) -> None:
+        self.delta_rad = delta_rad
+        self.kind = kind
+        self.memory = memory
+        self.target_xy = target_xy
+        self.translation_gain = translation_gain
 
 
 class Redirector(Protocol):
@@ -112,7 +168,7 @@ class Redirector(Protocol):
     def redirect(self, ctx: RedirectInput, memory: Any) -> Redirection: ...
 
 
-class ResetInput(NamedTuple):
+class ResetInput(Value):
     """What a resetter sees when a reset starts.
 
     ``cause``: ``"boundary"`` (the user reached the reset buffer),
@@ -121,16 +177,53 @@ class ResetInput(NamedTuple):
     from it). ``virtual_yaw_rad`` is the heading in V to preserve.
     """
 
-    params: "Params"
-    room: "Room"
-    t_s: float
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    virtual_yaw_rad: float
-    cause: str = "boundary"
-    away_xy: tuple[float, float] | None = None
-    others_xy: tuple[tuple[float, float], ...] = NO_XY
+    _fields = (
+        "params",
+        "room",
+        "t_s",
+        "x_m",
+        "y_m",
+        "yaw_rad",
+        "virtual_yaw_rad",
+        "cause",
+        "away_xy",
+        "others_xy",
+    )
+    __slots__ = _fields
+    params: Final["Params"]
+    room: Final["Room"]
+    t_s: Final[float]
+    x_m: Final[float]
+    y_m: Final[float]
+    yaw_rad: Final[float]
+    virtual_yaw_rad: Final[float]
+    cause: Final[str]
+    away_xy: Final[tuple[float, float] | None]
+    others_xy: Final[tuple[tuple[float, float], ...]]
+
+    def __init__(
+        self,
+        params: "Params",
+        room: "Room",
+        t_s: float,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        virtual_yaw_rad: float,
+        cause: str = "boundary",
+        away_xy: tuple[float, float] | None = None,
+        others_xy: tuple[tuple[float, float], ...] = NO_XY,
+    ) -> None:
+        self.params = params
+        self.room = room
+        self.t_s = t_s
+        self.x_m = x_m
+        self.y_m = y_m
+        self.yaw_rad = yaw_rad
+        self.virtual_yaw_rad = virtual_yaw_rad
+        self.cause = cause
+        self.away_xy = away_xy
+        self.others_xy = others_xy
 
 
 class Resetter(Protocol):

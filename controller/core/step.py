@@ -89,6 +89,7 @@ from controller.core.stages import (
     RobotModel,
 )
 from controller.core.trigger import TriggerState, frozen, update_trigger
+from controller.core.values import Value
 from controller.core.walls import boundary_reset_wanted
 
 __all__ = [
@@ -127,7 +128,7 @@ class World:
     wheel_separation_m: float = 0.19
 
 
-class Inputs(NamedTuple):
+class Inputs(Value):
     """One tick's inputs, all in frame P.
 
     ``hmd`` is the user's tracked head pose projected on the floor (``None``
@@ -139,17 +140,54 @@ class Inputs(NamedTuple):
     stale; ``estop`` is the latched e-stop.
     """
 
-    t_s: float
-    hmd: Pose2 | None
-    tracking_ok: bool = True
-    reset_requested: bool = False
-    leash: Pose2 | None = None
-    robot: Pose2 | None = None
-    robot_ok: bool = True
-    estop: bool = False
+    _fields = (
+        "t_s",
+        "hmd",
+        "tracking_ok",
+        "reset_requested",
+        "leash",
+        "robot",
+        "robot_ok",
+        "estop",
+    )
+    __slots__ = _fields
+    t_s: Final[float]
+    hmd: Final[Pose2 | None]
+    tracking_ok: Final[bool]
+    reset_requested: Final[bool]
+    leash: Final[Pose2 | None]
+    robot: Final[Pose2 | None]
+    robot_ok: Final[bool]
+    estop: Final[bool]
+
+    def __init__(
+        self,
+        t_s: float,
+        hmd: Pose2 | None,
+        tracking_ok: bool = True,
+        reset_requested: bool = False,
+        leash: Pose2 | None = None,
+        robot: Pose2 | None = None,
+        robot_ok: bool = True,
+        estop: bool = False,
+    ) -> None:
+        self.t_s = t_s
+        self.hmd = hmd
+        self.tracking_ok = tracking_ok
+        self.reset_requested = reset_requested
+        self.leash = leash
+        self.robot = robot
+        self.robot_ok = robot_ok
+        self.estop = estop
 
 
-class State(NamedTuple):
+IDENTITY_T: Final = Transform2()
+DRIVE_START: Final = DriveState()
+TRIGGER_START: Final = TriggerState()
+"""A fresh :class:`State`'s ``T_VP``, ``drive`` and ``trigger`` (shared: values are immutable)."""
+
+
+class State(Value):
     """Everything the step remembers between ticks, for one agent.
 
     ``redirect_memory`` is the redirector's own state (S2C: its smoothed rate);
@@ -161,18 +199,61 @@ class State(NamedTuple):
     what the drive's evasion predicts another robot with, dragged or driven).
     """
 
-    world: World
-    t_s: float = 0.0
-    T_VP: Transform2 = Transform2()
-    user_P: Pose2 | None = None
-    redirect_memory: Any = None
-    reset: resets.ResetState | None = None
-    dog: ObjectState | None = None
-    drive: DriveState = DriveState()
-    user_id: str = "u1"
-    trigger: TriggerState = TriggerState()
-    robot_P: Pose2 | None = None
-    robot_vxy: tuple[float, float] = (0.0, 0.0)
+    _fields = (
+        "world",
+        "t_s",
+        "T_VP",
+        "user_P",
+        "redirect_memory",
+        "reset",
+        "dog",
+        "drive",
+        "user_id",
+        "trigger",
+        "robot_P",
+        "robot_vxy",
+    )
+    __slots__ = _fields
+    world: Final[World]
+    t_s: Final[float]
+    T_VP: Final[Transform2]
+    user_P: Final[Pose2 | None]
+    redirect_memory: Final[Any]
+    reset: Final[resets.ResetState | None]
+    dog: Final[ObjectState | None]
+    drive: Final[DriveState]
+    user_id: Final[str]
+    trigger: Final[TriggerState]
+    robot_P: Final[Pose2 | None]
+    robot_vxy: Final[tuple[float, float]]
+
+    def __init__(
+        self,
+        world: World,
+        t_s: float = 0.0,
+        T_VP: Transform2 = IDENTITY_T,
+        user_P: Pose2 | None = None,
+        redirect_memory: Any = None,
+        reset: resets.ResetState | None = None,
+        dog: ObjectState | None = None,
+        drive: DriveState = DRIVE_START,
+        user_id: str = "u1",
+        trigger: TriggerState = TRIGGER_START,
+        robot_P: Pose2 | None = None,
+        robot_vxy: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
+        self.world = world
+        self.t_s = t_s
+        self.T_VP = T_VP
+        self.user_P = user_P
+        self.redirect_memory = redirect_memory
+        self.reset = reset
+        self.dog = dog
+        self.drive = drive
+        self.user_id = user_id
+        self.trigger = trigger
+        self.robot_P = robot_P
+        self.robot_vxy = robot_vxy
 
 
 ROBOT_VELOCITY_TAU_S: Final = 0.1
@@ -239,7 +320,7 @@ def pipeline(params: Params) -> Pipeline:
     return found
 
 
-class Outputs(NamedTuple):
+class Outputs(Value):
     """One tick's results.
 
     ``injected_rad`` is the rotation added to ``T_VP`` this tick and
@@ -253,24 +334,85 @@ class Outputs(NamedTuple):
     object is guiding (the dog distracting); ``user_id`` the agent.
     """
 
-    t_s: float
-    T_VP: Transform2
-    user_P: Pose2 | None
-    user_V: Pose2 | None
-    injected_rad: float
-    inject_kind: int
-    distance_to_boundary_m: float
-    reset: resets.ResetState | None
-    s2c_target_xy: tuple[float, float] | None
-    events: tuple[Event, ...]
-    dog: ObjectState | None = None
-    r_star_xy: tuple[float, float] | None = None
-    robot_goal_xy: tuple[float, float] | None = None
-    rc_error_m: float = math.nan
-    drive: DriveCommand = STOP
-    leash: LeashForce = SLACK
-    guidance_active: bool = False
-    user_id: str = "u1"
+    _fields = (
+        "t_s",
+        "T_VP",
+        "user_P",
+        "user_V",
+        "injected_rad",
+        "inject_kind",
+        "distance_to_boundary_m",
+        "reset",
+        "s2c_target_xy",
+        "events",
+        "dog",
+        "r_star_xy",
+        "robot_goal_xy",
+        "rc_error_m",
+        "drive",
+        "leash",
+        "guidance_active",
+        "user_id",
+    )
+    __slots__ = _fields
+    t_s: Final[float]
+    T_VP: Final[Transform2]
+    user_P: Final[Pose2 | None]
+    user_V: Final[Pose2 | None]
+    injected_rad: Final[float]
+    inject_kind: Final[int]
+    distance_to_boundary_m: Final[float]
+    reset: Final[resets.ResetState | None]
+    s2c_target_xy: Final[tuple[float, float] | None]
+    events: Final[tuple[Event, ...]]
+    dog: Final[ObjectState | None]
+    r_star_xy: Final[tuple[float, float] | None]
+    robot_goal_xy: Final[tuple[float, float] | None]
+    rc_error_m: Final[float]
+    drive: Final[DriveCommand]
+    leash: Final[LeashForce]
+    guidance_active: Final[bool]
+    user_id: Final[str]
+
+    def __init__(
+        self,
+        t_s: float,
+        T_VP: Transform2,
+        user_P: Pose2 | None,
+        user_V: Pose2 | None,
+        injected_rad: float,
+        inject_kind: int,
+        distance_to_boundary_m: float,
+        reset: resets.ResetState | None,
+        s2c_target_xy: tuple[float, float] | None,
+        events: tuple[Event, ...],
+        dog: ObjectState | None = None,
+        r_star_xy: tuple[float, float] | None = None,
+        robot_goal_xy: tuple[float, float] | None = None,
+        rc_error_m: float = math.nan,
+        drive: DriveCommand = STOP,
+        leash: LeashForce = SLACK,
+        guidance_active: bool = False,
+        user_id: str = "u1",
+    ) -> None:
+        self.t_s = t_s
+        self.T_VP = T_VP
+        self.user_P = user_P
+        self.user_V = user_V
+        self.injected_rad = injected_rad
+        self.inject_kind = inject_kind
+        self.distance_to_boundary_m = distance_to_boundary_m
+        self.reset = reset
+        self.s2c_target_xy = s2c_target_xy
+        self.events = events
+        self.dog = dog
+        self.r_star_xy = r_star_xy
+        self.robot_goal_xy = robot_goal_xy
+        self.rc_error_m = rc_error_m
+        self.drive = drive
+        self.leash = leash
+        self.guidance_active = guidance_active
+        self.user_id = user_id
 
 
 def initial_state(world: World, T_VP: Transform2 | None = None, user_id: str = "u1") -> State:

@@ -32,10 +32,11 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field
-from typing import Final, NamedTuple
+from typing import Final
 
 from controller.core.frames import Pose2, wrap_angle
 from controller.core.mathfns import isfinite
+from controller.core.values import Value
 from controller.core.wheels import COMMAND_MAX, ELEGOO_V4, WheelMapping, speed_of_command_mps
 
 __all__ = ["SLIP_REF_DT_S", "RobotModel", "RobotState"]
@@ -44,18 +45,34 @@ SLIP_REF_DT_S: Final = 1.0 / 90.0
 """Step size at which ``slip_noise_frac`` is the per-step noise (the 90 Hz tick)."""
 
 
-class RobotState(NamedTuple):
+class RobotState(Value):
     """True state of the simulated car in the physical frame ``P``.
 
     Pose in metres / radians (yaw CCW from +x); wheel speeds are the current
     wheel surface speeds in m/s, positive forward.
     """
 
-    x_m: float = 0.0
-    y_m: float = 0.0
-    yaw_rad: float = 0.0
-    left_mps: float = 0.0
-    right_mps: float = 0.0
+    _fields = ("x_m", "y_m", "yaw_rad", "left_mps", "right_mps")
+    __slots__ = _fields
+    x_m: Final[float]
+    y_m: Final[float]
+    yaw_rad: Final[float]
+    left_mps: Final[float]
+    right_mps: Final[float]
+
+    def __init__(
+        self,
+        x_m: float = 0.0,
+        y_m: float = 0.0,
+        yaw_rad: float = 0.0,
+        left_mps: float = 0.0,
+        right_mps: float = 0.0,
+    ) -> None:
+        self.x_m = x_m
+        self.y_m = y_m
+        self.yaw_rad = yaw_rad
+        self.left_mps = left_mps
+        self.right_mps = right_mps
 
     def pose(self) -> Pose2:
         return Pose2(self.x_m, self.y_m, self.yaw_rad)

@@ -47,14 +47,18 @@ def test_the_frame_at_a_time_is_the_recorded_state_of_the_last_tick_before_it(ti
     i = _tick(timeline, t_s)
     frame = frame_from_replay(timeline.state_at(t_s))
     assert frame.t_s == c["t_s"][i]
-    assert frame.user_P == (c["user_P_x_m"][i], c["user_P_y_m"][i], c["user_P_yaw_rad"][i])
+    assert frame.user_P._values() == (
+        c["user_P_x_m"][i],
+        c["user_P_y_m"][i],
+        c["user_P_yaw_rad"][i],
+    )
     assert frame.user_V.xy == (c["user_V_x_m"][i], c["user_V_y_m"][i])
-    assert tuple(frame.T_VP) == (c["T_VP_yaw_rad"][i], c["T_VP_x_m"][i], c["T_VP_y_m"][i])
-    assert frame.robot == (c["robot_x_m"][i], c["robot_y_m"][i], c["robot_yaw_rad"][i])
+    assert frame.T_VP._values() == (c["T_VP_yaw_rad"][i], c["T_VP_x_m"][i], c["T_VP_y_m"][i])
+    assert frame.robot._values() == (c["robot_x_m"][i], c["robot_y_m"][i], c["robot_yaw_rad"][i])
     assert frame.r_star_xy == (c["r_star_x_m"][i], c["r_star_y_m"][i])
     assert (frame.dog.x_m, frame.dog.y_m) == (c["dog_x_m"][i], c["dog_y_m"][i])
     assert frame.dog.target_xy_V is None  # not recorded: not invented
-    assert frame.hand == (c["leash_x_m"][i], c["leash_y_m"][i], c["leash_yaw_rad"][i])
+    assert frame.hand._values() == (c["leash_x_m"][i], c["leash_y_m"][i], c["leash_yaw_rad"][i])
     assert frame.leash_on  # haptics condition
     assert frame.tension_n == c["leash_tension_n"][i]
     assert frame.drive_left_mps == c["drive_left_mps"][i]
@@ -174,7 +178,7 @@ def test_a_shared_room_replay_draws_every_user_and_follows_one(shared):
         mine, theirs = u1.state_at(6.0), u2.state_at(6.0)
         assert mine.user_P != theirs.user_P
         assert frame.user_id == "u1" and frame.user_P == mine.user_P
-        assert tuple(frame.T_VP) == tuple(mine.T_VP)
+        assert frame.T_VP == mine.T_VP
         (other,) = frame.others
         assert (other.user_id, other.index) == ("u2", 1)
         assert other.user_P == theirs.user_P and other.robot == theirs.robot
@@ -189,7 +193,7 @@ def test_a_shared_room_replay_draws_every_user_and_follows_one(shared):
         console.render_once()
         frame = console.frame
         assert frame.user_id == "u2" and frame.user_P == theirs.user_P
-        assert tuple(frame.T_VP) == tuple(theirs.T_VP)
+        assert frame.T_VP == theirs.T_VP
         assert [o.user_id for o in frame.others] == ["u1"]
         assert frame.others[0].user_P == mine.user_P
         assert f"x **{theirs.user_P.x_m:.3f}** m" in console.m_state.content

@@ -25,7 +25,7 @@ def run(
 ) -> float:
     """Drive under ``command`` through ``evade`` (kinematic robot, wheel speeds reached at
     ``ACCEL``) with the walker going straight on; the closest centre distance."""
-    x, y, yaw = pose
+    x, y, yaw = pose.x_m, pose.y_m, pose.yaw_rad
     left = right = 0.0
     wx, wy = walker.x_m, walker.y_m
     closest = math.inf

@@ -103,7 +103,7 @@ def test_tracking_reaches_the_controller_and_outputs_are_published(rig):
         tick(clock, controller)
     snap = controller.snapshot()
     assert snap.tracking_ok
-    assert snap.tracking.hmd == pytest.approx(Pose2(2.0, 2.0, 0.0))
+    assert snap.tracking.hmd._values() == pytest.approx((2.0, 2.0, 0.0))
     assert link.sent, "fresh tracking in a running session drives the robot"
     assert on(seen, T.ack)[0] == {
         "id": "s1",

@@ -52,7 +52,7 @@ def test_quaternion_is_normalised():
 def test_encode_pose_round_trips():
     raw = encode_pose(NOW, Pose2(0.5, -1.0, 2.0), z_m=1.6)
     p2 = parse_pose(T, raw, NOW).pose2()
-    assert p2 == pytest.approx(Pose2(0.5, -1.0, 2.0))
+    assert p2._values() == pytest.approx((0.5, -1.0, 2.0))
 
 
 @pytest.mark.parametrize(

@@ -41,7 +41,7 @@ def show(rig: LiveXrRig, page: Any, T_VP: Transform2, hmd: Pose2) -> np.ndarray:
     rig.controller.tick(time.monotonic())
     snap = rig.controller.snapshot()
     assert snap.outputs is not None
-    assert tuple(snap.outputs.T_VP) == pytest.approx(tuple(T_VP))
+    assert snap.outputs.T_VP._values() == pytest.approx(T_VP._values())
     t_s = snap.t_s
     page.wait_for_function(f"ahg.frame && ahg.frame.t_s === {t_s!r}")
     rendered = page.evaluate("ahg.rendered")
@@ -256,7 +256,7 @@ def test_second_users_page_follows_their_t_vp(still_rig2: LiveXrRig, new_page: A
             controller.set_state(k, controller.states[k]._replace(T_VP=T_VP[user]))
         controller.tick(time.monotonic())
     snap = controller.snapshot()
-    assert tuple(snap.users[1].outputs.T_VP) == pytest.approx(tuple(T_VP["u2"]))
+    assert snap.users[1].outputs.T_VP._values() == pytest.approx(T_VP["u2"]._values())
     page.wait_for_function(f"ahg.frame && ahg.frame.t_s === {snap.t_s!r}")
     rendered = page.evaluate("ahg.rendered")
     page.wait_for_function(f"ahg.rendered > {rendered + 1}")

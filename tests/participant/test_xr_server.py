@@ -94,8 +94,10 @@ def test_poses_feed_the_tracking_source(still_rig: LiveXrRig) -> None:
             time.sleep(0.01)
     now = time.monotonic()
     sample = still_rig.source.sample(now, None)
-    assert sample.hmd == pytest.approx(Pose2(1.0, 0.5, 0.3))
-    assert sample.leash == pytest.approx(Pose2(0.7, 0.4, 0.0))  # leash_hand="right"
+    assert sample.hmd is not None and sample.hmd._values() == pytest.approx((1.0, 0.5, 0.3))
+    assert sample.leash is not None and sample.leash._values() == pytest.approx(
+        (0.7, 0.4, 0.0)
+    )  # leash_hand="right"
     # Its age is the time since it was stamped, however long this machine took: no more
     # than the time since it was sent (10 ms for mapping the wall clock onto monotonic).
     assert -0.01 <= sample.hmd_age_s <= now - sent + 0.01
@@ -250,7 +252,7 @@ def test_a_second_users_frames_and_poses_are_theirs(still_rig2: LiveXrRig) -> No
     rig.sources["u2"].offer("hmd", Pose2(-1.1, 0.9, -2.0), time.time())
     controller.tick(time.monotonic())
     snap = controller.snapshot()
-    assert tuple(snap.users[1].outputs.T_VP) == pytest.approx(tuple(T_u2))
+    assert snap.users[1].outputs.T_VP._values() == pytest.approx(T_u2._values())
     frames = {}
     for user in ("u1", "u2"):
         with connect(ws_url(rig, user)) as ws:
@@ -269,15 +271,15 @@ def test_a_second_users_frames_and_poses_are_theirs(still_rig2: LiveXrRig) -> No
         deadline = time.monotonic() + 10.0
         while rig.xr.figures().poses["hmd"] == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
-    assert rig.sources["u2"].sample(time.monotonic(), None).hmd == pytest.approx(
-        Pose2(1.5, 1.25, 0.5)
+    assert rig.sources["u2"].sample(time.monotonic(), None).hmd._values() == pytest.approx(
+        (1.5, 1.25, 0.5)
     )
-    assert rig.sources["u1"].sample(time.monotonic(), None).hmd == pytest.approx(
-        Pose2(0.3, -0.2, 1.0)
+    assert rig.sources["u1"].sample(time.monotonic(), None).hmd._values() == pytest.approx(
+        (0.3, -0.2, 1.0)
     )
     assert rig.xr.poses_by_user["u2"]["hmd"] == 1
     assert rig.xr.poses_by_user["u1"]["hmd"] == 0
-    assert rig.xr.latest_by_user["u2"]["hmd"].pose2() == pytest.approx(Pose2(1.5, 1.25, 0.5))
+    assert rig.xr.latest_by_user["u2"]["hmd"].pose2()._values() == pytest.approx((1.5, 1.25, 0.5))
 
 
 def test_tracking_xr_refuses_every_users_mqtt_hmd() -> None:
