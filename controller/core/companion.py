@@ -409,7 +409,7 @@ class Dog:
                     goal.y_m,
                     goal.name,
                     goal.kind,
-                    memory._replace(goal_P=held.goal_P),
+                    DogMemory(memory.pace, held.goal_P),
                 )
                 data = {
                     "mode": DISTRACT,
@@ -437,7 +437,7 @@ class Dog:
             # Held in P, the goal is where the user now faces; figure 4 again from the new
             # pose makes it a free (or labelled) place of the city as the user sees it now.
             goal, held = self._goal(ctx)
-            memory = memory._replace(goal_P=held.goal_P)
+            memory = DogMemory(memory.pace, held.goal_P)
             dog = dog._replace(goal_name=goal.name, goal_kind=goal.kind, memory=memory)
         # Distracting: back to follow once at the goal (or given up) and the user is safe.
         arrived = hypot(dog.target_x_m - dog.x_m, dog.target_y_m - dog.y_m) < ARRIVE_M
@@ -457,7 +457,7 @@ class Dog:
                 t_s,
                 fx,
                 fy,
-                memory=memory._replace(goal_P=None),
+                memory=DogMemory(memory.pace, None),
             )
             return dog, fx, fy, (event,)
         if memory.goal_P is not None:
@@ -481,7 +481,7 @@ class Dog:
                 px, py = held_to(transform_point_inverse(T, moved.x_m, moved.y_m), robot, gap)
                 hx, hy = transform_point(T, px, py)
                 moved = moved._replace(x_m=hx, y_m=hy)
-            return moved._replace(memory=memory._replace(pace=None))
+            return moved._replace(memory=DogMemory(None, memory.goal_P))
         pace = memory.pace
         if pace is None:
             px, py = transform_point_inverse(T, dog.x_m, dog.y_m)
@@ -504,5 +504,5 @@ class Dog:
             ty,
             dog.goal_name,
             dog.goal_kind,
-            memory._replace(pace=pace),
+            DogMemory(pace, memory.goal_P),
         )

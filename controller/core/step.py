@@ -925,12 +925,19 @@ def _movers(
     walking = others.users_walk_vxy
     if len(walking) != len(others.users_xy):
         walking = ((0.0, 0.0),) * len(others.users_xy)
-    for (x, y), (vx, vy) in zip(others.users_xy, walking, strict=True):
+    # Indexed, not zip(..., strict=True) (a generic call when compiled); equal lengths above.
+    users_xy = others.users_xy
+    for k in range(len(users_xy)):
+        x, y = users_xy[k]
+        vx, vy = walking[k]
         movers.append(Mover(x, y, vx, vy, touch))
     moving = others.robots_vxy
     if len(moving) != len(others.robots_xy):
         moving = ((0.0, 0.0),) * len(others.robots_xy)
-    for (x, y), (vx, vy) in zip(others.robots_xy, moving, strict=True):
+    robots_xy = others.robots_xy
+    for k in range(len(robots_xy)):
+        x, y = robots_xy[k]
+        vx, vy = moving[k]
         movers.append(Mover(x, y, vx, vy, robot_distance_m))
     return tuple(movers)
 

@@ -5,7 +5,9 @@ and sway, wheel slip, tracker noise). ``random.Random.gauss`` is pure Python
 (~0.8 µs a draw); :class:`FastRandom` keeps everything else of
 ``random.Random`` and serves ``gauss`` from blocks of 4096 standard normals
 drawn by numpy's PCG64 generator, itself seeded from this generator's own
-state, so a seed still fixes every draw.
+state, so a seed still fixes every draw. The blocks live in its
+:attr:`~FastRandom.normals` (:class:`controller.sim.normals.Normals`, compiled),
+which the per-tick code draws from directly (:func:`controller.sim.normals.normals_of`).
 
 This module stays pure Python when the simulator is compiled (setup.py):
 ``random.Random`` is a Python class over the C type ``_random.Random``, whose
@@ -22,9 +24,9 @@ import random
 
 import numpy as np
 
-__all__ = ["FastRandom"]
+from controller.sim.normals import BLOCK, Normals
 
-BLOCK = 4096
+__all__ = ["BLOCK", "FastRandom"]
 
 
 class FastRandom(random.Random):
@@ -32,15 +34,9 @@ class FastRandom(random.Random):
 
     def __init__(self, seed: int | None = None) -> None:
         super().__init__(seed)
-        self._normals: list[float] = []
-        self._next = 0
         self._numpy = np.random.Generator(np.random.PCG64(self.getrandbits(64)))
+        self.normals = Normals(self._numpy)
+        """The buffered standard normals ``gauss`` draws from."""
 
     def gauss(self, mu: float = 0.0, sigma: float = 1.0) -> float:
-        i = self._next
-        normals = self._normals
-        if i >= len(normals):
-            normals = self._normals = self._numpy.standard_normal(BLOCK).tolist()
-            i = 0
-        self._next = i + 1
-        return mu + sigma * normals[i]
+        return self.normals.gauss(mu, sigma)

@@ -74,6 +74,7 @@ from controller.core.mathfns import atan2, hypot
 from controller.core.resets import ResetState
 from controller.core.shared_view import AVATAR, ShownBody
 from controller.core.values import Value
+from controller.sim.normals import normals_of
 
 if TYPE_CHECKING:
     from controller.core.room import Room
@@ -356,6 +357,7 @@ class Participant:
         self.in_obstacle_V = in_obstacle_V
         self.room = room
         self.rng = rng
+        self._normals = normals_of(rng)
         self.x_m = pose_P.x_m
         self.y_m = pose_P.y_m
         self.yaw_rad = pose_P.yaw_rad
@@ -402,16 +404,16 @@ class Participant:
         the VE shows it (V: its own dog, the other users' avatars and dogs), which it
         walks round; return the new pose."""
         m = self.model
-        rng = self.rng
+        normals = self._normals
         self.t_s += dt_s
         decay = math.exp(-dt_s / m.speed_noise_tau_s)
         self._speed_noise = self._speed_noise * decay + m.speed_noise_fraction * math.sqrt(
             1.0 - decay * decay
-        ) * rng.gauss(0.0, 1.0)
+        ) * normals.gauss(0.0, 1.0)
         decay = math.exp(-dt_s / m.sway_tau_s)
         self._sway = self._sway * decay + m.sway_deg * DEG * math.sqrt(
             1.0 - decay * decay
-        ) * rng.gauss(0.0, 1.0)
+        ) * normals.gauss(0.0, 1.0)
         felt = self._pull.push(self.t_s, pull_n)
         seen_dog = self._dog.push(self.t_s, dog)
         seen_reset = self._reset_seen.push(self.t_s, reset is not None)

@@ -38,6 +38,7 @@ from controller.core.frames import Pose2, wrap_angle
 from controller.core.mathfns import isfinite
 from controller.core.values import Value
 from controller.core.wheels import COMMAND_MAX, ELEGOO_V4, WheelMapping, speed_of_command_mps
+from controller.sim.normals import normals_of
 
 __all__ = ["SLIP_REF_DT_S", "RobotModel", "RobotState"]
 
@@ -151,9 +152,9 @@ class RobotModel:
         slip = self.slip_noise_frac
         if slip > 0.0 and (vl != 0.0 or vr != 0.0):
             s = slip * math.sqrt(SLIP_REF_DT_S / dt_s)
-            gauss = rng.gauss
-            gl = vl * (1.0 + gauss(0.0, s))
-            gr = vr * (1.0 + gauss(0.0, s))
+            normals = normals_of(rng)
+            gl = vl * (1.0 + normals.gauss(0.0, s))
+            gr = vr * (1.0 + normals.gauss(0.0, s))
         v = 0.5 * (gl + gr)
         dyaw = (gr - gl) / self.mapping.wheel_separation_m * dt_s
         yaw_mid = state.yaw_rad + 0.5 * dyaw
@@ -170,11 +171,11 @@ class RobotModel:
 
     def tracked_pose(self, state: RobotState, rng: random.Random) -> Pose2:
         """The pose a tracker reports: the true pose plus Gaussian noise (frame P)."""
-        gauss = rng.gauss
+        normals = normals_of(rng)
         sp = self.tracker_pos_noise_m
         sy = self.tracker_yaw_noise_rad
         return Pose2(
-            state.x_m + (gauss(0.0, sp) if sp else 0.0),
-            state.y_m + (gauss(0.0, sp) if sp else 0.0),
-            wrap_angle(state.yaw_rad + (gauss(0.0, sy) if sy else 0.0)),
+            state.x_m + (normals.gauss(0.0, sp) if sp else 0.0),
+            state.y_m + (normals.gauss(0.0, sp) if sp else 0.0),
+            wrap_angle(state.yaw_rad + (normals.gauss(0.0, sy) if sy else 0.0)),
         )

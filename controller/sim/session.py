@@ -345,8 +345,12 @@ class SimWorld:
             dy = state.y_m - hand.y_m
             d = hypot(dx, dy)
             if d > reach:
-                robot.state = state._replace(
-                    x_m=hand.x_m + dx * reach / d, y_m=hand.y_m + dy * reach / d
+                robot.state = RobotState(
+                    hand.x_m + dx * reach / d,
+                    hand.y_m + dy * reach / d,
+                    state.yaw_rad,
+                    state.left_mps,
+                    state.right_mps,
                 )
                 self.robot_dragged_s += dt_s
             state = robot.state
@@ -518,9 +522,16 @@ class SimSession:
             ]
         outs = self._step(samples, dt, reset_requested, estop)
         self.all_outputs = outs
-        for world, metrics, out, inputs in zip(
-            self.worlds, self.all_metrics, outs, self.all_inputs, strict=True
-        ):
+        # Indexed rather than zip(..., strict=True): compiled, a zip with a keyword is a
+        # generic call (about 1.7 k instructions), an indexed loop native; the lists are
+        # one entry per user by construction.
+        all_metrics = self.all_metrics
+        all_inputs = self.all_inputs
+        for k in range(len(worlds)):
+            world = worlds[k]
+            metrics = all_metrics[k]
+            out = outs[k]
+            inputs = all_inputs[k]
             if not world.done:
                 metrics.add(out, dt, inputs.robot)
                 world.observe(out)
@@ -531,10 +542,14 @@ class SimSession:
     def _step(
         self, samples: list[TrackingSample], dt: float, reset_requested: bool, estop: bool
     ) -> tuple[Outputs, ...]:
-        inputs = tuple(
-            Inputs(w.t_s, s.hmd, True, reset_requested, s.leash, s.robot, True, estop)
-            for w, s in zip(self.worlds, samples, strict=True)
-        )
+        worlds = self.worlds
+        built = []
+        for k in range(len(worlds)):  # indexed, as in tick: one sample per world
+            s = samples[k]
+            built.append(
+                Inputs(worlds[k].t_s, s.hmd, True, reset_requested, s.leash, s.robot, True, estop)
+            )
+        inputs = tuple(built)
         self.all_inputs = inputs
         if len(inputs) == 1:
             state, out = step(self.states[0], inputs[0], self.params, dt)
@@ -542,7 +557,9 @@ class SimSession:
             outs: tuple[Outputs, ...] = (out,)
         else:
             self.states, outs = step_agents(self.states, inputs, self.params, dt)
-        for world, out in zip(self.worlds, outs, strict=True):
+        for k in range(len(worlds)):
+            world = worlds[k]
+            out = outs[k]
             robot = world.robot
             if robot is not None:
                 if world.done:  # a user who finished stands still, and so does their robot
