@@ -343,7 +343,7 @@ def test_each_page_shows_the_other_user_and_their_dog_where_they_are(
         controller.tick(time.monotonic())
     snap = controller.snapshot()
     T_u1 = snap.users[0].outputs.T_VP
-    assert tuple(T_u1) == pytest.approx(tuple(A))
+    assert T_u1._values() == pytest.approx(A._values())
     page.wait_for_function(f"ahg.frame && ahg.frame.t_s === {snap.t_s!r}")
     rendered = page.evaluate("ahg.rendered")
     page.wait_for_function(f"ahg.rendered > {rendered + 1}")
@@ -365,7 +365,7 @@ def test_each_page_shows_the_other_user_and_their_dog_where_they_are(
         assert wrap_angle(yaw - want.yaw_rad) == pytest.approx(0.0, abs=1e-5)
     # Not u1 themselves, and not in u2's own city place: u2 is drawn beside u1 in u1's city.
     assert page.evaluate("ahg.scene.getObjectByName('avatar-u1') === undefined") is True
-    assert math.dist(expected["avatar"][:2], T_VP["u2"].apply_pose(hmd["u2"])[:2]) > 5.0
+    assert math.dist(expected["avatar"].xy, T_VP["u2"].apply_pose(hmd["u2"]).xy) > 5.0
     # And in the picture: the two bodies are in u1's view (hiding them changes it).
     shown = canvas(page)
     page.evaluate("ahg.scene.getObjectByName('others').visible = false")
