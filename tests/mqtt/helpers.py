@@ -15,6 +15,7 @@ from controller.io.mqtt_bus import BrokerConfig, MqttBus
 from controller.io.payloads import Topics, encode_pose, encode_status
 from controller.ports.link import LinkHealth
 from controller.runtime.labfile import lab_from_dict
+from tests.waiting import DEADLINE_S, AsyncSignal
 
 
 class RecordingLink:
@@ -80,7 +81,8 @@ async def running(rig):
 
 
 class Listener:
-    """An aiomqtt client collecting every message under a filter."""
+    """An aiomqtt client collecting every message under a filter; :meth:`wait_for`
+    re-checks a condition on every message it receives."""
 
     def __init__(self, port, pattern, **client_options):
         self.port = port
@@ -89,11 +91,12 @@ class Listener:
         self.messages = []
         self._task = None
         self._ready = asyncio.Event()
+        self.changed = AsyncSignal()
         self.client = None
 
     async def __aenter__(self):
         self._task = asyncio.create_task(self._run())
-        await asyncio.wait_for(self._ready.wait(), 5)
+        await asyncio.wait_for(self._ready.wait(), DEADLINE_S)
         return self
 
     async def _run(self):
@@ -105,6 +108,7 @@ class Listener:
                 self.messages.append(
                     (message.topic.value, bytes(message.payload), bool(message.retain))
                 )
+                self.changed.notify()
 
     async def __aexit__(self, *exc):
         self._task.cancel()
@@ -121,14 +125,11 @@ class Listener:
                     out.append(payload)
         return out
 
-    async def wait_for(self, predicate, timeout_s=5.0):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            found = predicate()
-            if found:
-                return found
-            await asyncio.sleep(0.01)
-        return predicate()
+    async def wait_for(self, predicate, timeout_s=DEADLINE_S, what=""):
+        """``predicate()``'s first truthy value, re-checked on every message received; fail
+        after ``timeout_s``. A predicate on a live rig's own state is re-checked as often
+        (the rig publishes every tick)."""
+        return await self.changed.wait(predicate, timeout_s, what)
 
 
 async def publish_poses(client, topics: Topics, stop: asyncio.Event, rate_hz=90.0):

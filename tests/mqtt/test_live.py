@@ -1,6 +1,7 @@
 """The live controller against a real mosquitto: peers, bad input, commands, reconnection."""
 
 import asyncio
+import contextlib
 import json
 import time
 
@@ -11,6 +12,7 @@ from controller.core.frames import Pose2
 from controller.io.mqtt_bus import BrokerConfig, MqttBus
 from controller.io.payloads import Topics, encode_pose
 from tests.mqtt.helpers import Listener, cli, make_rig, publish_poses, running
+from tests.waiting import LOOP_PERIOD_S, AsyncSignal, on_ticks
 
 
 @pytest.fixture(scope="module")
@@ -43,10 +45,11 @@ async def test_tracking_commands_and_outputs_through_the_broker(broker, assets):
             lambda: (
                 rig.link.sent
                 and seen.bodies(topics.redirection)
-                and seen.bodies(topics.dog)
+                # a dog of the session (messages of ticks before its start can come last)
+                and any(d["present"] for d in seen.bodies(topics.dog))
                 and any(s["tracking"]["hmd"] for s in seen.bodies(topics.state))
             ),
-            30.0,
+            what="the session's outputs",
         )
         stop.set()
         await poses
@@ -166,14 +169,6 @@ async def test_mosquitto_cli_clients_as_peers(broker, assets):
 NOW = time.time
 
 
-async def until(predicate, timeout_s=30.0):
-    """Wait for ``predicate()`` (polled every 10 ms), failing after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, f"timed out after {timeout_s} s"
-        await asyncio.sleep(0.01)
-
-
 def bad_payloads():
     """(topic suffix, payload, retain, expected problem) of every kind of bad input."""
     now = NOW()
@@ -284,8 +279,13 @@ async def test_broker_restart_mid_session(own_broker, assets):
     async def pose_loop():
         while not peer_stop.is_set():
             tick_poses()
-            await asyncio.sleep(1 / 90)
+            with contextlib.suppress(TimeoutError):  # a tracker's 90 Hz, until the stop
+                await asyncio.wait_for(peer_stop.wait(), LOOP_PERIOD_S)
 
+    # The loop keeps ticking with or without a broker: its ticks are when to look.
+    ticked = AsyncSignal()
+    on_ticks(rig.controller, ticked)
+    until = ticked.wait
     async with running(rig):
         peer_task = asyncio.create_task(peer_bus.run(peer_stop))
         poses = asyncio.create_task(pose_loop())

@@ -13,6 +13,7 @@ from controller.core.frames import Pose2
 from controller.io.payloads import Topics, encode_pose
 from controller.runtime.labfile import lab_from_dict
 from tests.mqtt.helpers import Listener, running
+from tests.waiting import AsyncSignal, on_ticks
 
 ROOM = "multi1"
 
@@ -107,7 +108,7 @@ async def test_two_users_through_the_broker(broker, assets):
                 True,
             ]
 
-        got = await seen.wait_for(
+        await seen.wait_for(
             lambda: (
                 driving("legacy")
                 and driving("u1")
@@ -116,9 +117,8 @@ async def test_two_users_through_the_broker(broker, assets):
                 and seen.bodies(room.for_user("u2").redirection)
                 and seen.bodies(room.for_user("u2").dog)
             ),
-            30.0,
+            what="every user live (drive, tracking, outputs)",
         )
-        assert got, f"not all users live: {rig.controller.snapshot().users}"
         ack = seen.bodies(room.ack)[0]
         assert ack["id"] == "s1" and ack["ok"] is True
         state = seen.bodies(room.state)[-1]
@@ -141,14 +141,14 @@ async def test_two_users_through_the_broker(broker, assets):
             body = latest(seen, drive["u2"])
             return body is not None and body["stop"] and body["t"] > sent["u2"] + timeout_s
 
-        assert await seen.wait_for(stopped_for_good, 10.0), "u2 never stopped after going stale"
+        await seen.wait_for(stopped_for_good, what="u2 stopped after going stale")
         mark = len(seen.messages)
         await seen.wait_for(
             lambda: (
                 sum(1 for t, *_ in seen.messages[mark:] if t == drive["u2"]) > 20
                 and sum(1 for t, *_ in seen.messages[mark:] if t == drive["legacy"]) > 20
             ),
-            10.0,
+            what="20 drive frames of each user",
         )
         later = seen.messages[mark:]
         u2_later = [json.loads(p) for t, p, _ in later if t == drive["u2"]]
@@ -161,12 +161,12 @@ async def test_two_users_through_the_broker(broker, assets):
         await peer.publish(
             f"ahg/{ROOM}/u9/tracking/hmd", encode_pose(time.time(), Pose2(1, 1, 0), 1.7)
         )
-        await seen.wait_for(lambda: rig.bridge.rejected_by_topic.get("u9/tracking/hmd"), 10.0)
+        await seen.wait_for(lambda: rig.bridge.rejected_by_topic.get("u9/tracking/hmd"))
         assert rig.bridge.rejected_by_topic["u9/tracking/hmd"] == 1
 
         # u2 back; a reset on u2's own topic resets u2; an e-stop on it stops every robot.
         users.add("u2")
-        await seen.wait_for(lambda: driving("u2"), 10.0)
+        await seen.wait_for(lambda: driving("u2"), what="u2 driven again")
         await peer.publish(
             room.for_user("u2").command("reset"), json.dumps({"id": "r2"}).encode(), qos=1
         )
@@ -179,16 +179,18 @@ async def test_two_users_through_the_broker(broker, assets):
                 if len([a for a in seen.bodies(room.ack) if a["id"] in ("r2", "e2")]) == 2
                 else None
             ),
-            10.0,
+            what="the acks of r2 and e2",
         )
         assert acks["r2"]["ok"] and acks["r2"]["user"] == "u2"
         assert acks["e2"]["ok"] and acks["e2"]["estop"] is True
         await seen.wait_for(
-            lambda: not driving("legacy") and not driving("u1") and not driving("u2"), 10.0
+            lambda: not driving("legacy") and not driving("u1") and not driving("u2"),
+            what="every robot stopped by the e-stop",
         )
         mark = len(seen.messages)
         await seen.wait_for(
-            lambda: sum(1 for t, *_ in seen.messages[mark:] if t in drive.values()) > 30, 10.0
+            lambda: sum(1 for t, *_ in seen.messages[mark:] if t in drive.values()) > 30,
+            what="30 drive frames under the e-stop",
         )
         after = [json.loads(p) for t, p, _ in seen.messages[mark:] if t in drive.values()]
         assert after and all(d["stop"] for d in after), "a robot moved under the e-stop"
@@ -208,10 +210,12 @@ async def test_every_users_hmd_pose_wakes_a_tick(broker, assets):
     )
     rig = LiveRig(lab, room=assets[0], city=assets[1], rate_hz=0.01)
     u2 = Topics("wake2").for_user("u2")
+    ticked = AsyncSignal()
+    on_ticks(rig.controller, ticked)
     async with running(rig), aiomqtt.Client("127.0.0.1", broker.port) as peer:
         controller = rig.controller
         # The first tick runs at once; the next deadline tick is 100 s later.
-        assert await _until(lambda: controller.loop_stats.ticks >= 1, 30.0)
+        await ticked.wait(lambda: controller.loop_stats.ticks >= 1, what="the first tick")
         ticks = controller.loop_stats.ticks
         await peer.publish(u2.tracking("hmd"), encode_pose(time.time(), Pose2(1.25, 2.0, 0.0)))
 
@@ -219,15 +223,6 @@ async def test_every_users_hmd_pose_wakes_a_tick(broker, assets):
             pose = controller.snapshot().users[1].tracking.hmd
             return pose is not None and pose.x_m == pytest.approx(1.25)
 
-        assert await _until(took, 30.0), "u2's pose did not start a tick"
+        await ticked.wait(took, what="a tick started by u2's pose")
         assert controller.loop_stats.ticks == ticks + 1
         assert controller.snapshot().users[0].tracking.hmd is None  # u1 sent nothing
-
-
-async def _until(predicate, timeout_s):
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        await asyncio.sleep(0.01)
-    return True

@@ -2,7 +2,7 @@
 
 import asyncio
 import json
-import time
+import logging
 from pathlib import Path
 
 import aiomqtt
@@ -12,6 +12,7 @@ from controller.io.mqtt_bus import BrokerConfig, MqttBus
 from controller.io.payloads import Topics
 from tests.mqtt.broker import MOSQUITTO, Broker, free_port, passwd_file, run_as_me
 from tests.mqtt.helpers import Listener, cli, make_rig, running
+from tests.waiting import AsyncSignal
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets" / "mosquitto"
 USERS = {
@@ -61,6 +62,17 @@ def assets():
     return load_room("lab-4x4"), load_city("city")
 
 
+class _Hook(logging.Handler):
+    """A log handler that calls ``hook`` on every record (on the logging thread)."""
+
+    def __init__(self, hook):
+        super().__init__(logging.WARNING)
+        self.hook = hook
+
+    def emit(self, record):
+        self.hook()
+
+
 def creds(user):
     return {"username": user, "password": USERS[user]}
 
@@ -79,10 +91,16 @@ async def test_anonymous_and_wrong_password_are_refused(secure):
         BrokerConfig.from_url(secure.url, username="operator", password="wrong", backoff_max_s=0.1)
     )
     stop = asyncio.Event()
+    # The bus logs each new failure ("...; retrying") as it records it: the first refused
+    # attempt's warning is the signal (re-checked once the bus's task has recorded it).
+    refused = AsyncSignal()
+    handler = _Hook(refused.notify)
+    logging.getLogger("ahg.mqtt").addHandler(handler)
     task = asyncio.create_task(bus.run(stop))
-    deadline = time.monotonic() + 30.0
-    while not bus.health().last_error and time.monotonic() < deadline:
-        await asyncio.sleep(0.01)  # polling for the first refused attempt
+    try:
+        await refused.wait(lambda: bus.health().last_error, what="the first refused attempt")
+    finally:
+        logging.getLogger("ahg.mqtt").removeHandler(handler)
     health = bus.health()
     stop.set()
     await task

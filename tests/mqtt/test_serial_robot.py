@@ -1,6 +1,5 @@
 """`ahg run`'s robot link from the lab file: the serial driver to the robot emulator (TCP)."""
 
-import asyncio
 import json
 import subprocess
 import sys
@@ -11,6 +10,7 @@ import aiomqtt
 from controller.core.frames import Pose2
 from controller.io.payloads import Topics, encode_pose
 from tests.mqtt.helpers import make_rig, running
+from tests.waiting import apaced
 
 
 async def test_lab_robot_port_drives_the_emulator(broker):
@@ -51,11 +51,10 @@ async def test_lab_robot_port_drives_the_emulator(broker):
                 json.dumps({"id": "s1", "action": "start", "participant": "p"}).encode(),
                 qos=1,
             )
-            for _ in range(150):
+            async for _ in apaced(150):  # a tracker's 90 Hz for about 1.7 s
                 now = time.time()
                 await peer.publish(topics.tracking("hmd"), encode_pose(now, Pose2(2, 2, 0)))
                 await peer.publish(topics.tracking("robot"), encode_pose(now, Pose2(3.3, 1.0, 2)))
-                await asyncio.sleep(1 / 90)
             assert rig.controller.snapshot().session.running
             health = rig.link.health()
             assert health.connected
