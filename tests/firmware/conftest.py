@@ -7,11 +7,12 @@ import re
 import shutil
 import subprocess
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+
+from tests.waiting import DEADLINE_S, Signal
 
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE_DIR = ROOT / "assets" / "firmware"
@@ -60,6 +61,8 @@ class Simavr:
     ``pins``: (t, {name: value}) per change; ``rx``: t of each frame delimiter
     the host's bytes put into the UART; ``resets``: t of each AVR reset;
     ``clock``: the newest AVR time logged (at least every 5 ms of it).
+    Waits block on the log: ``logged`` is notified after every line the reader
+    thread takes in (and at the log's end), and a wait re-checks then.
     Host-side waits (``timeout_s``) are only liveness bounds.
     """
 
@@ -69,20 +72,32 @@ class Simavr:
     rx: list[float] = field(default_factory=list)
     resets: list[float] = field(default_factory=list)
     clock: float = 0.0
+    logged: Signal = field(default_factory=Signal)
+    ended: bool = False
 
     def latest(self) -> dict[str, int]:
         return self.pins[-1][1] if self.pins else {}
 
     def _until(self, found, timeout_s: float):
-        deadline = time.monotonic() + timeout_s
-        while True:
+        """``found()`` once it is not None, re-checked after each log line; None if the
+        harness's log ends or ``timeout_s`` passes first."""
+        hits = []
+
+        def done() -> bool:
             hit = found()
-            if hit is not None or time.monotonic() >= deadline:
-                return hit
-            time.sleep(0.005)  # polling the harness log, with a deadline
+            if hit is not None:
+                hits.append(hit)
+                return True
+            return self.ended
+
+        try:
+            self.logged.wait(done, timeout_s)
+        except AssertionError:
+            return None  # the deadline: the caller's assertion shows what was logged
+        return hits[-1] if hits else None
 
     def wait_pins(
-        self, predicate, timeout_s: float = 10.0, since: float | None = None
+        self, predicate, timeout_s: float = DEADLINE_S, since: float | None = None
     ) -> tuple[float, dict[str, int]] | None:
         """First pin state at or after AVR time ``since`` matching ``predicate`` (without
         ``since``: the latest state, once it matches)."""
@@ -94,7 +109,7 @@ class Simavr:
 
         return self._until(found, timeout_s)
 
-    def wait_clock(self, t_s: float, timeout_s: float = 30.0) -> bool:
+    def wait_clock(self, t_s: float, timeout_s: float = DEADLINE_S) -> bool:
         """Wait until the AVR has run to ``t_s`` (so everything before it is logged)."""
         return self._until(lambda: True if self.clock >= t_s else None, timeout_s) is not None
 
@@ -152,6 +167,9 @@ def simavr(firmware_build):
             elif line.startswith("RESET"):
                 sim.resets.append(t)
             sim.clock = max(sim.clock, t)
+            sim.logged.notify()
+        sim.ended = True
+        sim.logged.notify()
 
     threading.Thread(target=read, name="simavr-log", daemon=True).start()
     yield sim

@@ -23,6 +23,7 @@ from controller.io.protocol import (
     encode,
 )
 from controller.io.serial_link import SerialRobotLink
+from tests.waiting import DEADLINE_S, Signal, paced
 
 pytestmark = pytest.mark.firmware
 
@@ -69,14 +70,12 @@ def never_stopped_while_fed(simavr, t0_s, t1_s):
 
 
 def keep_sending(link, left, right, seconds):
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
+    for _ in paced(seconds):  # the live loop's 90 Hz of commands
         link.send_commands(left, right)
-        time.sleep(1 / 90)
 
 
 def test_motors_off_at_power_up(simavr):
-    hit = simavr.wait_pins(stopped, 10.0, since=0.0)
+    hit = simavr.wait_pins(stopped, since=0.0)
     assert hit, simavr.latest()
     assert simavr.wait_clock(hit[0] + 0.3)
     assert all(stopped(p) for _, p in simavr.states_between(hit[0], hit[0] + 0.3))
@@ -90,7 +89,7 @@ def test_motors_off_at_power_up(simavr):
 def test_pwm_and_direction(simavr, left, right):
     with SerialRobotLink(simavr.url) as link:
         keep_sending(link, left, right, 0.15)
-        hit = simavr.wait_pins(expect(left, right), 10.0, since=0.0)
+        hit = simavr.wait_pins(expect(left, right), since=0.0)
         assert hit, simavr.latest()
         keep_sending(link, left, right, 0.1)
         last = simavr.settle(0.0)
@@ -98,29 +97,28 @@ def test_pwm_and_direction(simavr, left, right):
         # 250 ms lets the watchdog stop them: that is allowed, and checked to be so).
         assert not never_stopped_while_fed(simavr, hit[0], last)
         link.stop()
-        halted = simavr.wait_pins(stopped, 10.0, since=last)
+        halted = simavr.wait_pins(stopped, since=last)
         assert halted, simavr.latest()
         assert halted[0] - simavr.last_rx_before(halted[0]) < FRAME_DELIVERY_S
 
 
 def test_stop_within_250_ms_of_silence(simavr):
-    with SerialRobotLink(simavr.url) as link:
+    statuses = Signal()
+    with SerialRobotLink(simavr.url, on_status=statuses.notify) as link:
         keep_sending(link, 90, 90, 0.3)
-        running = simavr.wait_pins(expect(90, 90), 10.0, since=0.0)
+        running = simavr.wait_pins(expect(90, 90), since=0.0)
         assert running, simavr.latest()
         last = simavr.settle(0.3)  # the host sends nothing more
-        hit = simavr.wait_pins(stopped, 10.0, since=last)
+        hit = simavr.wait_pins(stopped, since=last)
         assert hit
         assert not never_stopped_while_fed(simavr, running[0], last)
         silence_s = hit[0] - last
         assert WATCHDOG_S <= silence_s < WATCHDOG_S + FRAME_DELIVERY_S, silence_s
-        deadline = time.monotonic() + 10.0
-        while not link.health().watchdog_tripped and time.monotonic() < deadline:
-            time.sleep(0.01)  # the next status frame (every 100 ms) carries the flag
-        assert link.health().watchdog_tripped
+        # The next status frame (every 100 ms) carries the flag.
+        statuses.wait(lambda: link.health().watchdog_tripped, what="a status with the flag")
 
 
-def _statuses(port, want, timeout_s=10.0):
+def _statuses(port, want, timeout_s=DEADLINE_S):
     """Status frames read from ``port`` until one satisfies ``want`` (or the deadline)."""
     decoder = StreamDecoder()
     seen = []
@@ -135,22 +133,21 @@ def _statuses(port, want, timeout_s=10.0):
 def test_bad_crc_rejected(simavr):
     with SerialRobotLink(simavr.url) as link:
         keep_sending(link, 50, 50, 0.2)
-        assert simavr.wait_pins(expect(50, 50), 10.0, since=0.0)
+        assert simavr.wait_pins(expect(50, 50), since=0.0)
     quiet = simavr.settle(0.3)  # the link's last frames are in
     port = serial.serial_for_url(simavr.url, baudrate=9600, timeout=0.05)
     try:
         payload = bytes((0x44, 9, 127, 127))
         bad = cobs_encode(payload + bytes((crc8(payload) ^ 0x5A,))) + b"\x00"
         port.write(encode(DriveFrame(8, 50, 50)))
-        for _ in range(10):
+        for _ in paced(period_s=0.012, count=10):  # the bad frames, as a noisy link sends
             port.write(bad)
-            time.sleep(0.012)  # pacing the bad frames, as a noisy link would
-        good = simavr.wait_pins(expect(50, 50), 10.0, since=quiet)
+        good = simavr.wait_pins(expect(50, 50), since=quiet)
         assert good, simavr.latest()
         valid_rx = simavr.last_rx_before(good[0])
         # The bad frames are not valid frames: the watchdog stops the motors 250 ms
         # after the good one, however many bad ones came after it.
-        hit = simavr.wait_pins(stopped, 10.0, since=good[0])
+        hit = simavr.wait_pins(stopped, since=good[0])
         assert hit
         assert WATCHDOG_S <= hit[0] - valid_rx < WATCHDOG_S + FRAME_DELIVERY_S
         assert not any(expect(127, 127)(p) for _, p in list(simavr.pins))
@@ -171,7 +168,7 @@ def test_garbage_and_torn_frame_then_good_frame(simavr):
         port.write(encode(DriveFrame(2, -45, 45)))
         # Any pin state since the write counts: the watchdog stops the motors again
         # 250 ms (AVR time) later, possibly before this thread looks.
-        assert simavr.wait_pins(expect(-45, 45), 10.0, since=sent), simavr.latest()
+        assert simavr.wait_pins(expect(-45, 45), since=sent), simavr.latest()
     finally:
         port.close()
 
@@ -181,14 +178,14 @@ def test_port_reopened_driver_recovers(simavr):
     """Host closes and reopens the port (e.g. rfcomm drop): the robot stops, then obeys again."""
     with SerialRobotLink(simavr.url) as link:
         keep_sending(link, 70, 70, 0.2)
-        running = simavr.wait_pins(expect(70, 70), 10.0, since=0.0)
+        running = simavr.wait_pins(expect(70, 70), since=0.0)
         assert running
     # Closed: the link's stop frame, or at the latest the watchdog, stops the robot.
-    hit = simavr.wait_pins(stopped, 10.0, since=running[0])
+    hit = simavr.wait_pins(stopped, since=running[0])
     assert hit
     assert hit[0] - simavr.last_rx_before(hit[0]) < WATCHDOG_S + FRAME_DELIVERY_S
     reopened = simavr.settle(0.3)
     assert all(stopped(p) for _, p in simavr.states_between(hit[0], reopened))
     with SerialRobotLink(simavr.url) as link:
         keep_sending(link, -70, 70, 0.2)
-        assert simavr.wait_pins(expect(-70, 70), 10.0, since=reopened)
+        assert simavr.wait_pins(expect(-70, 70), since=reopened)
