@@ -12,6 +12,7 @@ from controller.io.bridge import BusRobotLink, BusTrackingSource, ControllerBrid
 from controller.io.bus import InProcessBus, ThreadSafeWake
 from controller.io.payloads import Topics, encode_pose
 from controller.runtime.app import Controller
+from tests.waiting import DEADLINE_S, AsyncSignal, on_ticks
 
 DT = 1 / 90
 WALL0 = 1_700_000_000.0
@@ -233,8 +234,10 @@ def test_status_online_then_offline_and_will(rig):
 
     async def main():
         stop = asyncio.Event()
+        connected = asyncio.Event()
+        bus.on_connect(connected.set)  # after the bridge's own hook (it publishes "online")
         task = asyncio.create_task(bus.run(stop))
-        await asyncio.sleep(0)
+        await asyncio.wait_for(connected.wait(), DEADLINE_S)
         stop.set()
         await task
 
@@ -275,25 +278,21 @@ def test_paced_loop_ticks_on_fresh_hmd_pose(world):
     controller = Controller(world, Params(), source, link, rate_hz=1.0 / period_s)
     ControllerBridge(controller, bus, ROOM, source=source).attach()
 
-    async def until(condition, timeout_s=30.0):
-        deadline = asyncio.get_running_loop().time() + timeout_s
-        while not condition() and asyncio.get_running_loop().time() < deadline:
-            await asyncio.sleep(0.01)  # polling a condition, with a deadline
-        return condition()
-
     async def main():
         import threading
         import time
 
+        ticked = AsyncSignal()  # made in the loop that waits on it
+        on_ticks(controller, ticked)
         stop = asyncio.Event()
         task = asyncio.create_task(run_live(controller, bus, stop, wake))
-        assert await until(lambda: controller.loop_stats.ticks >= 1), "no first tick"
+        await ticked.wait(lambda: controller.loop_stats.ticks >= 1, what="the first tick")
         first_s = controller.loop_stats.started_s
         assert first_s is not None
         threading.Thread(
             target=bus.publish, args=(T.tracking("hmd"), encode_pose(time.time(), Pose2(1, 1, 0)))
         ).start()
-        assert await until(lambda: controller.loop_stats.ticks >= 2), "no second tick"
+        await ticked.wait(lambda: controller.loop_stats.ticks >= 2, what="the second tick")
         second_seen_s = time.perf_counter()  # the loop's clock
         stop.set()
         await task

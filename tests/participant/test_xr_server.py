@@ -20,6 +20,7 @@ from controller.benches.xr import LiveXrRig
 from controller.core.frames import Pose2
 from controller.io.bus import InProcessBus
 from controller.io.payloads import encode_pose
+from tests.waiting import DEADLINE_S
 
 
 def ws_url(rig: LiveXrRig, user: str = "u1") -> str:
@@ -27,13 +28,21 @@ def ws_url(rig: LiveXrRig, user: str = "u1") -> str:
 
 
 def recv_type(ws: Any, kind: str) -> dict[str, Any]:
-    """The next message of ``type`` kind (frames keep arriving in between)."""
-    deadline = time.monotonic() + 10.0
+    """The next message of ``type`` kind (frames keep arriving in between; blocking reads)."""
+    deadline = time.monotonic() + DEADLINE_S
     while time.monotonic() < deadline:
-        msg = json.loads(ws.recv(timeout=10.0))
+        msg = json.loads(ws.recv(timeout=DEADLINE_S))
         if msg["type"] == kind:
             return msg  # type: ignore[no-any-return]
-    raise AssertionError(f"no {kind!r} message within 10 s")
+    raise AssertionError(f"no {kind!r} message within {DEADLINE_S} s")
+
+
+def handled(ws: Any) -> None:
+    """Return once the server has handled every message sent on ``ws`` so far: it handles
+    a connection's messages in order, so the answer to a ``sync`` sent after them is the
+    barrier (no polling of its counters)."""
+    ws.send(json.dumps({"type": "sync", "c": -1.0}))
+    assert recv_type(ws, "sync")["c"] == -1.0
 
 
 def pose_message(**bodies: Pose2) -> str:
@@ -89,9 +98,7 @@ def test_poses_feed_the_tracking_source(still_rig: LiveXrRig) -> None:
         recv_type(ws, "hello")
         sent = time.monotonic()  # before the pose is stamped
         ws.send(pose_message(hmd=Pose2(1.0, 0.5, 0.3), right=Pose2(0.7, 0.4, 0.0)))
-        deadline = time.monotonic() + 10.0
-        while still_rig.xr.figures().poses["right"] == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        handled(ws)
     now = time.monotonic()
     sample = still_rig.source.sample(now, None)
     assert sample.hmd == pytest.approx(Pose2(1.0, 0.5, 0.3))
@@ -266,9 +273,7 @@ def test_a_second_users_frames_and_poses_are_theirs(still_rig2: LiveXrRig) -> No
     with connect(ws_url(rig, "u2")) as ws:
         recv_type(ws, "hello")
         ws.send(pose_message(hmd=Pose2(1.5, 1.25, 0.5)))
-        deadline = time.monotonic() + 10.0
-        while rig.xr.figures().poses["hmd"] == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        handled(ws)
     assert rig.sources["u2"].sample(time.monotonic(), None).hmd == pytest.approx(
         Pose2(1.5, 1.25, 0.5)
     )

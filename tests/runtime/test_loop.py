@@ -7,6 +7,7 @@ import selectors
 import pytest
 
 from controller.runtime.loop import LoopStats, run_fixed_rate
+from tests.waiting import AsyncSignal
 
 
 class VirtualClock:
@@ -282,13 +283,17 @@ async def test_paced_loop_stops_at_once_while_waiting():
         wake = asyncio.Event()
         stop = asyncio.Event()
         ticks = []
-        task = asyncio.create_task(run_paced(ticks.append, 0.01, wake, stop=stop))
-        while not ticks:
-            await asyncio.sleep(0.001)
+        ticked = AsyncSignal()
+
+        def tick(now_s, ticks=ticks, ticked=ticked):
+            ticks.append(now_s)
+            ticked.notify()
+
+        task = asyncio.create_task(run_paced(tick, 0.01, wake, stop=stop))
+        await ticked.wait(lambda ticks=ticks: ticks, what="the first tick")
         if wake_once:  # a woken tick: the loop then sits in the 50 s burst guard
             wake.set()
-            while len(ticks) < 2:
-                await asyncio.sleep(0.001)
+            await ticked.wait(lambda ticks=ticks: len(ticks) >= 2, what="the woken tick")
         stop.set()
         stats = await asyncio.wait_for(task, 10.0)
         assert stats.ticks == len(ticks) == (2 if wake_once else 1)
