@@ -240,6 +240,9 @@ class Console(ServedApp):
         self._last_yaw: tuple[float, float] | None = None
         self._slow_texts: dict[str, str] = {}
         self.renders = 0
+        self.render_hooks: list[Callable[[], None]] = []
+        """Called on the render thread after every frame drawn (what its browsers are
+        sent is then in place: tests wait on it instead of polling)."""
         self.render_errors = 0
         plot_capacity = max(2, round(plot_window_s * render_hz))
         self._series = TimeSeries(PLOT_KEYS, plot_capacity)
@@ -491,6 +494,8 @@ class Console(ServedApp):
             if slow:
                 self._render_panels(raw)
         self.renders += 1
+        for hook in list(self.render_hooks):
+            hook()
 
     def _draw_for(self, browser: _Browser, raw: LiveState, trails: bool) -> None:
         """Draw one browser's own user (or none) over the shared scene, for it alone."""

@@ -12,7 +12,6 @@ import asyncio
 import re
 import shutil
 import threading
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -23,25 +22,19 @@ from controller.benches.browsers import CHROMIUM
 from controller.benches.browsers import CHROMIUM_FLAGS as BENCH_FLAGS
 from controller.ports.control import Command
 from controller.sim.session import SessionConfig
+from tests.waiting import DEADLINE_S, Signal, on_ticks
 
 CHROMIUM_FLAGS = list(BENCH_FLAGS)
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 
 
-def wait_until(predicate: Callable[[], Any], timeout_s: float = 30.0, what: str = "") -> Any:
-    """Poll ``predicate`` (every 20 ms) until it returns something truthy."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what or predicate}")
-        time.sleep(0.02)
-
-
 class Demo:
-    """A simulated lab behind a live controller ticking at 90 Hz, with its console."""
+    """A simulated lab behind a live controller ticking at 90 Hz, with its console.
+
+    :meth:`until` waits on the demo's own signals: it re-checks its condition after
+    every controller tick, every frame the console draws and every browser that
+    connects (a page's state in the browser is polled: :func:`tests.waiting.wait_until`).
+    """
 
     def __init__(
         self,
@@ -69,6 +62,10 @@ class Demo:
         )
         self.console = serve(self.controller, "127.0.0.1", 0, questionnaire=self.recorder)
         self.url = self.console.url
+        self.changed = Signal()
+        on_ticks(self.controller, self.changed)
+        self.console.render_hooks.append(self.changed.notify)
+        self.console.server.on_client_connect(self.changed.notify)
         self._loop = asyncio.new_event_loop()
         self._stop: asyncio.Event | None = None
         ready = threading.Event()
@@ -90,7 +87,11 @@ class Demo:
             self.controller.submit(
                 Command("session", {"action": "start", "participant": "P-test"}, who="test")
             )
-            wait_until(lambda: self.controller.snapshot().session.running, what="session start")
+            self.until(lambda: self.controller.snapshot().session.running, what="session start")
+
+    def until(self, predicate: Callable[[], Any], timeout_s: float = DEADLINE_S, what: str = ""):
+        """``predicate()``'s first truthy value, re-checked on the demo's signals (above)."""
+        return self.changed.wait(predicate, timeout_s, what)
 
     def close(self) -> None:
         if self._stop is not None:
@@ -154,7 +155,7 @@ def open_console(browser: Any, demo: Demo) -> Iterator[Callable[[], Any]]:
         page.goto(demo.url)
         page.get_by_text("Curvature radius (m)").wait_for()
         page.get_by_role("button", name="E-stop", exact=True).wait_for()
-        new = wait_until(
+        new = demo.until(
             lambda: set(demo.console.server.get_clients()) - before,
             what="the browser to register with the server",
         )

@@ -16,8 +16,9 @@ from PIL import Image
 
 from controller.core.params import SCHEMA
 from controller.ports.control import Command
+from tests.waiting import wait_until
 
-from .conftest import ARTIFACTS, Demo, slider_thumb, wait_until
+from .conftest import ARTIFACTS, Demo, slider_thumb
 
 pytestmark = pytest.mark.browser
 
@@ -66,7 +67,7 @@ def test_each_required_slider_changes_the_controller_parameter(demo: Demo, open_
     page = open_console()
     for label, name in REQUIRED_SLIDERS.items():
         new = _nudge(page, label, name, demo)
-        wait_until(
+        demo.until(
             lambda n=name, v=new: math.isclose(getattr(demo.controller.params, n), v, abs_tol=1e-9),
             what=f"{name} to become {new}",
         )
@@ -81,7 +82,7 @@ def test_a_second_browser_follows_the_first(demo: Demo, open_console):
     second = open_console()
     label, name = "Leash slack (m)", "leash_slack_m"
     new = _nudge(first, label, name, demo)
-    wait_until(
+    demo.until(
         lambda: math.isclose(demo.controller.params.leash_slack_m, new),
         what="the controller to take the change",
     )
@@ -128,15 +129,15 @@ def test_manual_reset_starts_a_reset(demo: Demo, open_console):
 
     refusals = []
     for _attempt in range(6):  # an automatic reset may still win the race; try again
-        wait_until(clear_of_walls, timeout_s=30, what="no reset in progress, 1.2 m from walls")
+        demo.until(clear_of_walls, what="no reset in progress, 1.2 m from walls")
         since = demo.controller.snapshot().event_seq
         button.click()
-        ack = wait_until(lambda s=since: reset_ack(s), what="the reset command to reach the loop")
+        ack = demo.until(lambda s=since: reset_ack(s), what="the reset command to reach the loop")
         if not ack["ok"]:  # refused: an automatic reset started first
             refusals.append(ack["reason"])
             continue
         # Accepted: the next tick starts it (a liveness bound, not a timing figure).
-        wait_until(lambda s=since: manual_reset_started(s), what="the accepted manual reset")
+        demo.until(lambda s=since: manual_reset_started(s), what="the accepted manual reset")
         break
     else:
         pytest.fail(f"Manual reset refused six times: {refusals}")
@@ -154,16 +155,20 @@ def test_manual_reset_starts_a_reset(demo: Demo, open_console):
 def test_estop_stops_the_robot_latches_and_releases(demo: Demo, open_console):
     page = open_console()
     link = lambda: demo.lab.world.robot  # noqa: E731
-    wait_until(lambda: link().commands != (0, 0), timeout_s=30, what="the robot to drive")
+    demo.until(lambda: link().commands != (0, 0), what="the robot to drive")
     page.get_by_role("button", name="E-stop", exact=True).click()
-    wait_until(lambda: demo.controller.snapshot().estop, what="the e-stop to latch")
+    demo.until(lambda: demo.controller.snapshot().estop, what="the e-stop to latch")
     page.locator('[data-estop="latched"]').wait_for()
     release = page.get_by_role("button", name="Release e-stop")
     release.wait_for()
     # The motors stay stopped while the participant keeps walking (about 1.5 s).
     ticks0 = demo.controller.loop_stats.ticks
-    while demo.controller.loop_stats.ticks < ticks0 + 135:
+
+    def stopped_for_135_ticks() -> bool:  # checked after every tick
         assert link().commands == (0, 0)
+        return demo.controller.loop_stats.ticks >= ticks0 + 135
+
+    demo.until(stopped_for_135_ticks, what="135 ticks under the e-stop")
     truth = demo.lab.robot_truth()
     assert abs(truth.left_mps) < 1e-6
     assert abs(truth.right_mps) < 1e-6
@@ -172,20 +177,20 @@ def test_estop_stops_the_robot_latches_and_releases(demo: Demo, open_console):
     assert events[-1] == {"engaged": True, "who": f"console:{page.client_id}"}
 
     release.click()
-    wait_until(lambda: not demo.controller.snapshot().estop, what="the release")
+    demo.until(lambda: not demo.controller.snapshot().estop, what="the release")
     page.locator('[data-estop="released"]').wait_for()
 
     # The keyboard shortcut: E, with the focus anywhere but a text field.
     page.mouse.click(300, 500)  # into the 3D view
     page.keyboard.press("e")
-    wait_until(lambda: demo.controller.snapshot().estop, what="the e-stop key")
+    demo.until(lambda: demo.controller.snapshot().estop, what="the e-stop key")
     page.get_by_role("button", name="Release e-stop").click()
-    wait_until(lambda: not demo.controller.snapshot().estop, what="the release")
+    demo.until(lambda: not demo.controller.snapshot().estop, what="the release")
 
 
 def test_page_renders_the_scene(demo: Demo, open_console):
     page = open_console()
-    wait_until(lambda: demo.console.renders > 20, what="the console to render")
+    demo.until(lambda: demo.console.renders > 20, what="the console to render")
     page.get_by_text("SESSION RUNNING").or_(page.get_by_text("RESET IN PROGRESS")).wait_for()
     canvas = page.locator("canvas").first
     canvas.wait_for()

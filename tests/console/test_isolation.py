@@ -26,7 +26,8 @@ import pytest
 
 from console.remote import ControllerLink, LiveState
 from controller.io.local_bus import LocalBusClient
-from tests.console.conftest import wait_until
+from controller.io.payloads import Topics
+from tests.waiting import DEADLINE_S, Signal, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -35,11 +36,14 @@ TICKS_WHILE_STOPPED = 900
 
 
 class Watcher:
-    """A second client on the controller's socket, decoding its ``state``."""
+    """A second client on the controller's socket, decoding its ``state``; :meth:`until`
+    re-checks a condition on every ``state`` message."""
 
     def __init__(self, socket_path: str, room: str) -> None:
         self.bus = LocalBusClient(socket_path)
         self.link = ControllerLink(self.bus, room)
+        self.changed = Signal()
+        self.bus.subscribe(Topics(room).state, self.changed.notify)  # after the link's
         self._loop = asyncio.new_event_loop()
         self._stop = asyncio.Event()
         self._thread = threading.Thread(
@@ -49,6 +53,9 @@ class Watcher:
 
     def state(self) -> LiveState | None:
         return self.link.poll()
+
+    def until(self, predicate: Any, timeout_s: float = DEADLINE_S, what: str = "") -> Any:
+        return self.changed.wait(predicate, timeout_s, what)
 
     def close(self) -> None:
         self._loop.call_soon_threadsafe(self._stop.set)
@@ -130,7 +137,7 @@ def test_stopping_or_killing_the_console_leaves_the_loop_and_robot_alone(demo):
             return s if ok else None
 
         def check_unaffected(start: LiveState, what: str) -> LiveState:
-            end = wait_until(
+            end = watcher.until(
                 lambda: (
                     s
                     if (s := running()) is not None
@@ -148,7 +155,7 @@ def test_stopping_or_killing_the_console_leaves_the_loop_and_robot_alone(demo):
             assert end.counters.get("errors", 0) == start.counters.get("errors", 0)
             return end
 
-        start = wait_until(running, timeout_s=60.0, what="a running session with the robot")
+        start = watcher.until(running, what="a running session with the robot")
         assert _http_ok(demo["url"])
 
         os.kill(console_pid, signal.SIGSTOP)
@@ -159,10 +166,11 @@ def test_stopping_or_killing_the_console_leaves_the_loop_and_robot_alone(demo):
             assert end.mqtt["bus"]["superseded"] > start.mqtt["bus"]["superseded"]
         finally:
             os.kill(console_pid, signal.SIGCONT)
-        assert wait_until(lambda: _http_ok(demo["url"]), timeout_s=30.0, what="the console back")
+        # The console is another process, its HTTP server without a signal to us: polled.
+        assert wait_until(lambda: _http_ok(demo["url"]), what="the console back")
 
         os.kill(console_pid, signal.SIGKILL)
-        start = wait_until(running, timeout_s=10.0, what="the state after the kill")
+        start = watcher.until(running, what="the state after the kill")
         check_unaffected(start, "killed (SIGKILL)")
         assert demo["proc"].poll() is None  # the controller is still running
     finally:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from tests.console.conftest import Demo, wait_until
+from tests.console.conftest import Demo
 
 pytestmark = pytest.mark.browser
 
@@ -24,7 +24,7 @@ def demo(lab_assets: tuple[Any, Any]) -> Iterator[Demo]:
 def test_two_users_drawn_and_one_followed(demo: Demo, open_console):
     page = open_console()
     scene = demo.console.scene
-    frame = wait_until(
+    frame = demo.until(
         lambda: (
             scene.frame is not None
             and scene.frame.others
@@ -42,7 +42,7 @@ def test_two_users_drawn_and_one_followed(demo: Demo, open_console):
     other = open_console()
     console = demo.console
     _choose(page, "u2")
-    browser = wait_until(
+    browser = demo.until(
         lambda: (
             console.browser_user(page.client_id) == "u2"
             and (b := console._browsers[page.client_id]).overlay is not None
@@ -69,14 +69,14 @@ def test_two_users_drawn_and_one_followed(demo: Demo, open_console):
         drawn = overlay.frame.user_P
         return drawn is not None and abs(drawn.x_m - out.user_P.x_m) < 0.5
 
-    wait_until(u2_position, what="the followed user at u2's position")
+    demo.until(u2_position, what="the followed user at u2's position")
 
     # The manual reset goes to the followed user.
     button = page.get_by_role("button", name="Manual reset")
     for _attempt in range(5):  # an automatic reset in progress refuses it; try again
         since = demo.controller.snapshot().event_seq
         button.click()
-        logged = wait_until(
+        logged = demo.until(
             lambda s=since: [
                 e
                 for _, e in demo.controller.events_since(s)
@@ -87,9 +87,8 @@ def test_two_users_drawn_and_one_followed(demo: Demo, open_console):
         if logged[0].data.get("ok"):
             assert logged[0].data.get("user") == "u2"
             break
-        wait_until(
+        demo.until(
             lambda: demo.controller.snapshot().users[1].outputs.reset is None,
-            timeout_s=20,
             what="u2's reset to end",
         )
     else:
@@ -97,7 +96,7 @@ def test_two_users_drawn_and_one_followed(demo: Demo, open_console):
 
     # No user followed: every user drawn alike and no city; then back to the shared scene.
     _choose(page, "none")
-    wait_until(
+    demo.until(
         lambda: overlay.frame.user_id == "" and not overlay.h_city.visible,
         what="the first browser to follow no one",
     )
@@ -107,7 +106,7 @@ def test_two_users_drawn_and_one_followed(demo: Demo, open_console):
     mine, theirs = (_pixels(p) for p in (page, other))
     assert np.mean(np.any(np.abs(mine - theirs) > 40, axis=-1)) > 0.25
     _choose(page, "u1")
-    wait_until(lambda: browser.overlay is None, what="the first browser back on the shared scene")
+    demo.until(lambda: browser.overlay is None, what="the first browser back on the shared scene")
     assert scene.frame.user_id == "u1" and _chosen(other) == "u1"
 
 

@@ -9,8 +9,9 @@ import pytest
 from controller.io.recorder import read_recording
 from controller.ports.control import Command
 from controller.study.questionnaire import SSQ_ITEMS
+from tests.waiting import wait_until
 
-from .conftest import Demo, gui_row, open_folder, wait_until
+from .conftest import Demo, gui_row, open_folder
 
 pytestmark = pytest.mark.browser
 
@@ -86,7 +87,7 @@ def test_form_stores_the_entered_scores_in_the_recording(recorded_demo: Demo, br
         context.close()
     path = demo.recorder.questionnaire_target().path
     demo.controller.submit(Command("session", {"action": "stop"}, who="test"))
-    wait_until(lambda: not demo.controller.snapshot().session.running, what="session stop")
+    demo.until(lambda: not demo.controller.snapshot().session.running, what="session stop")
     demo.recorder.close()  # the file is finished
     recording = read_recording(path)
     assert recording.session["participant_id"] == "P-test"

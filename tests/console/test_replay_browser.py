@@ -15,8 +15,9 @@ import pytest
 from PIL import Image
 
 from controller.study.replay import Timeline
+from tests.waiting import wait_until
 
-from .conftest import ARTIFACTS, gui_row, wait_until
+from .conftest import ARTIFACTS, gui_row
 
 pytestmark = pytest.mark.browser
 

@@ -12,9 +12,9 @@ from typing import Any
 import pytest
 
 from controller.benches.xr import LiveXrRig
-from tests.console.conftest import ARTIFACTS, Demo, browser, lab_assets, wait_until
+from tests.console.conftest import ARTIFACTS, Demo, browser, lab_assets
 
-__all__ = ["ARTIFACTS", "Demo", "browser", "lab_assets", "wait_until"]
+__all__ = ["ARTIFACTS", "Demo", "browser", "lab_assets"]
 
 
 @pytest.fixture

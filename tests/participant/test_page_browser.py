@@ -19,8 +19,9 @@ from controller.core.frames import Pose2, Transform2, wrap_angle
 from controller.io.recorder import read_recording
 from controller.ports.control import Command
 from controller.study.questionnaire import SSQ_ITEMS
+from tests.waiting import Signal, on_ticks
 
-from .conftest import ARTIFACTS, Demo, wait_until
+from .conftest import ARTIFACTS, Demo
 
 pytestmark = pytest.mark.browser
 
@@ -131,6 +132,8 @@ def test_boundary_shows_only_during_a_reset(lab_assets: tuple[Any, Any], new_pag
 
 
 def test_webxr_session_poses_reach_the_controller(live_rig: LiveXrRig, new_page: Any) -> None:
+    ticked = Signal()  # the controller's ticks: where page poses show
+    on_ticks(live_rig.controller, ticked)
     page = new_page(live_rig.url + "?emulate=quest3")
     enter_emulated_vr(page)
     theta = 0.6  # the emulated head turned left by 0.6 rad about XR's +y (up)
@@ -148,7 +151,7 @@ def test_webxr_session_poses_reach_the_controller(live_rig: LiveXrRig, new_page:
         pose = snap.tracking.hmd
         return snap if pose is not None and abs(pose.x_m - 0.8) < 1e-6 else None
 
-    snap = wait_until(hmd, 30.0, "the emulated headset pose in the controller's tracking")
+    snap = ticked.wait(hmd, what="the emulated headset pose in the controller's tracking")
     # XR (x, y, z) with y up and -z ahead is P (x, -z, y); XR's -z is P's +y (yaw pi/2).
     pose = snap.tracking.hmd
     assert pose.y_m == pytest.approx(0.5, abs=1e-6)
@@ -166,13 +169,13 @@ def test_webxr_session_poses_reach_the_controller(live_rig: LiveXrRig, new_page:
             else None
         )
 
-    leash = wait_until(moved_leash, 30.0, "the leash pose at the moved right controller")
+    leash = ticked.wait(moved_leash, what="the leash pose at the moved right controller")
     sent_right = live_rig.xr.latest["right"].pose2()
     assert (leash.x_m, leash.y_m) == pytest.approx((sent_right.x_m, sent_right.y_m), abs=1e-9)
     # The controller ticks on these poses as fresh tracking.
-    wait_until(lambda: live_rig.controller.snapshot().tracking_ok, 30.0, "tracking_ok")
+    ticked.wait(lambda: live_rig.controller.snapshot().tracking_ok, what="tracking_ok")
     sent = page.evaluate("ahg.posesSent")
-    wait_until(lambda: page.evaluate("ahg.posesSent") > sent + 20, 30.0, "more XR frames")
+    page.wait_for_function(f"ahg.posesSent > {sent + 20}", timeout=60_000)  # more XR frames
     assert live_rig.xr.figures().rejected == 0
 
 
@@ -284,6 +287,8 @@ def test_second_users_page_follows_their_t_vp(still_rig2: LiveXrRig, new_page: A
 
 def test_second_users_webxr_poses_are_theirs(live_rig2: LiveXrRig, new_page: Any) -> None:
     rig = live_rig2
+    ticked = Signal()
+    on_ticks(rig.controller, ticked)
     page = new_page(rig.url + "u2/?emulate=quest3")
     enter_emulated_vr(page)
     page.evaluate("ahg.emulatedDevice.position.set(-1.3, 1.7, -0.4)")
@@ -293,10 +298,10 @@ def test_second_users_webxr_poses_are_theirs(live_rig2: LiveXrRig, new_page: Any
         pose = user.tracking.hmd
         return user if pose is not None and abs(pose.x_m + 1.3) < 1e-6 else None
 
-    user = wait_until(u2_hmd, 30.0, "u2's emulated headset pose in u2's tracking")
+    user = ticked.wait(u2_hmd, what="u2's emulated headset pose in u2's tracking")
     assert user.user_id == "u2"
     assert user.tracking.hmd.y_m == pytest.approx(0.4, abs=1e-6)
-    wait_until(lambda: rig.controller.snapshot().users[1].tracking_ok, 30.0, "u2 tracking_ok")
+    ticked.wait(lambda: rig.controller.snapshot().users[1].tracking_ok, what="u2 tracking_ok")
     snap = rig.controller.snapshot()
     assert snap.users[0].tracking.hmd is None  # nothing reached u1
     assert not snap.users[0].tracking_ok
