@@ -27,9 +27,7 @@ async def test_lab_robot_port_drives_the_emulator(broker):
             "0",
             "--pose-hz",
             "30",
-            "--seconds",
-            "20",
-        ],
+        ],  # runs until the test terminates it (a fixed --seconds ran out on a loaded machine)
         stdout=subprocess.PIPE,
         text=True,
     )
