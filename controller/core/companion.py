@@ -48,6 +48,7 @@ __all__ = [
     "choose_distract_goal",
     "follow_target",
     "held_to",
+    "inward_of",
     "move_dog",
     "move_within_limits",
     "robot_limits",
@@ -314,6 +315,28 @@ def held_to(
     return within_disc(point_xy[0], point_xy[1], anchor_xy[0], anchor_xy[1], gap_m)
 
 
+def inward_of(robot_xy: tuple[float, float], user: Pose2, gap_m: float) -> tuple[float, float]:
+    """Where a held dog is drawn near its user (m, frame P): ``gap_m`` from the robot
+    straight toward the user's heading line (no farther than the line), so it is nearer
+    the middle of the walker's view than the robot and a walker who passes it on the
+    line's side passes the robot farther off (docs/guidance.md, "A dog held to its
+    robot"). A robot behind the user, or on the line, has its dog drawn toward the user."""
+    c = math.cos(user.yaw_rad)
+    s = math.sin(user.yaw_rad)
+    rx = robot_xy[0] - user.x_m
+    ry = robot_xy[1] - user.y_m
+    along = c * rx + s * ry
+    lateral = -s * rx + c * ry
+    if along > 0.0 and lateral != 0.0:
+        k = math.copysign(min(gap_m, abs(lateral)), lateral)
+        return robot_xy[0] + k * s, robot_xy[1] - k * c
+    d = hypot(rx, ry)
+    if d == 0.0:
+        return robot_xy
+    k = min(gap_m, d) / d
+    return robot_xy[0] - k * rx, robot_xy[1] - k * ry
+
+
 class DogMemory(NamedTuple):
     """The dog's own state beyond its pose in V (``ObjectState.memory``).
 
@@ -348,8 +371,8 @@ class Dog:
 
     def update(self, ctx: ObjectInput, state: ObjectState | None) -> ObjectUpdate:
         dog, tx, ty, events = self._mode(ctx, state)
-        dog = self._move(ctx, dog, tx, ty)
-        return ObjectUpdate(dog, events, dog.mode == DISTRACT)
+        dog, lead = self._move(ctx, dog, tx, ty)
+        return ObjectUpdate(dog, events, dog.mode == DISTRACT, True, lead)
 
     @staticmethod
     def _follow(ctx: ObjectInput, predicted: bool) -> tuple[float, float]:
@@ -430,7 +453,11 @@ class Dog:
             memory = memory._replace(goal_P=held.goal_P)
             dog = dog._replace(goal_name=goal.name, goal_kind=goal.kind, memory=memory)
         # Distracting: back to follow once at the goal (or given up) and the user is safe.
-        arrived = hypot(dog.target_x_m - dog.x_m, dog.target_y_m - dog.y_m) < ARRIVE_M
+        lx, ly = dog.x_m, dog.y_m
+        if memory.pace is not None and ctx.params.companion_drawn_inward_m > 0.0:
+            # The dog that leads, which may not be where it was drawn (inward_of).
+            lx, ly = transform_point(ctx.T_VP, memory.pace.x_m, memory.pace.y_m)
+        arrived = hypot(dog.target_x_m - lx, dog.target_y_m - ly) < ARRIVE_M
         if (
             not ctx.resetting
             and not ctx.guidance_wanted
@@ -456,10 +483,18 @@ class Dog:
         return dog, dog.target_x_m, dog.target_y_m, ()
 
     @staticmethod
-    def _move(ctx: ObjectInput, dog: ObjectState, tx: float, ty: float) -> ObjectState:
+    def _move(
+        ctx: ObjectInput, dog: ObjectState, tx: float, ty: float
+    ) -> tuple[ObjectState, tuple[float, float] | None]:
         """Move toward the target (V): in V at the dog's own limits, or planned in P
         within the robot's and mapped into V through the current ``T_VP``, so
-        ``r* = T_VP^-1 dog_V`` moves only as the robot can."""
+        ``r* = T_VP^-1 dog_V`` moves only as the robot can.
+
+        Returns the dog as drawn and, when the robot is sent elsewhere, where (V):
+        paced and held within ``companion_robot_gap_m`` of the tracked robot, the dog
+        leads the robot; while its user is within ``companion_drawn_inward_m`` of the
+        robot it is drawn :func:`inward_of` the robot instead, and the robot is still
+        sent to the paced dog."""
         params = ctx.params
         memory: DogMemory = dog.memory if isinstance(dog.memory, DogMemory) else NO_MEMORY
         T = ctx.T_VP
@@ -471,7 +506,7 @@ class Dog:
                 px, py = held_to(transform_point_inverse(T, moved.x_m, moved.y_m), robot, gap)
                 hx, hy = transform_point(T, px, py)
                 moved = moved._replace(x_m=hx, y_m=hy)
-            return moved._replace(memory=memory._replace(pace=None))
+            return moved._replace(memory=memory._replace(pace=None)), None
         pace = memory.pace
         if pace is None:
             px, py = transform_point_inverse(T, dog.x_m, dog.y_m)
@@ -479,10 +514,18 @@ class Dog:
         ptx, pty = transform_point_inverse(T, tx, ty)
         limits = robot_limits(params, ctx.wheel_separation_m)
         pace = move_within_limits(pace, ptx, pty, limits, ctx.dt_s)
+        lead: tuple[float, float] | None = None
+        dx = pace.x_m
+        dy = pace.y_m
         if robot is not None:
             px, py = held_to((pace.x_m, pace.y_m), robot, gap)
             pace = PaceState(px, py, pace.yaw_rad, pace.speed_mps)
-        x, y = transform_point(T, pace.x_m, pace.y_m)
+            dx, dy = px, py
+            user = ctx.user_P
+            if hypot(robot[0] - user.x_m, robot[1] - user.y_m) < params.companion_drawn_inward_m:
+                dx, dy = inward_of(robot, user, gap)
+                lead = transform_point(T, px, py)
+        x, y = transform_point(T, dx, dy)
         return ObjectState(
             x,
             y,
@@ -495,4 +538,4 @@ class Dog:
             dog.goal_name,
             dog.goal_kind,
             memory._replace(pace=pace),
-        )
+        ), lead

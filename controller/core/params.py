@@ -550,6 +550,26 @@ class Params:
         "(0.25 + 0.16 m), so the robot must be within 0.14 m of the dog drawn. 0 turns "
         "it off (the dog runs on its own and the robot follows as it can).",
     )
+    companion_drawn_inward_m: float = param(
+        1.0,
+        label="Dog drawn inward of robot within (m)",
+        unit="m",
+        group="guidance",
+        lo=0.0,
+        hi=10.0,
+        step=0.25,
+        doc="While its user is within this of the robot (centre to centre), the held dog "
+        "is drawn up to companion_robot_gap_m from the tracked robot toward the user's "
+        "heading line (companion.inward_of) instead of ahead of the robot toward its "
+        "target; the robot is still sent to the dog that leads it. The walker walks round "
+        "the dog it sees only while it is in view, and a walker setting off after a reset "
+        "keeps a dog at the edge of its view as it turns toward it: drawn ahead, the dog "
+        "was just out of view and the robot, inside it, unavoided (session 8, lab-6x6, "
+        "two users). Drawn inward it is seen first and passed on the walker's side. 1.0 m "
+        "(chosen on seeds 1..10 and 101..110 of 0.5, 0.75, 1.0, 1.5, 2.5 m: walkers into "
+        "their own robot 9 -> 0): those walkers were 0.6-1.0 m from the robot a second "
+        "before; 0.5 m acts too late (10). 0 turns it off.",
+    )
     dog_side: str = param(
         "centre",
         label="Dog side",

@@ -23,6 +23,7 @@ GUIDANCE_PRESETS: dict[str, Mapping[str, object]] = {
         "distract_goal_frame": SCHEMA["distract_goal_frame"].default,
         "companion_within_robot_limits": SCHEMA["companion_within_robot_limits"].default,
         "companion_robot_gap_m": SCHEMA["companion_robot_gap_m"].default,
+        "companion_drawn_inward_m": SCHEMA["companion_drawn_inward_m"].default,
         "dog_side": SCHEMA["dog_side"].default,
         "tug_max_bearing_deg": SCHEMA["tug_max_bearing_deg"].default,
         "tug_max_rc_error_m": SCHEMA["tug_max_rc_error_m"].default,
@@ -41,6 +42,7 @@ GUIDANCE_PRESETS: dict[str, Mapping[str, object]] = {
         "companion_within_robot_limits": False,
         # ... and is drawn wherever it runs, however far from the robot.
         "companion_robot_gap_m": 0.0,
+        "companion_drawn_inward_m": 0.0,
         "dog_side": "fixed",
         "tug_max_bearing_deg": 180.0,
         "tug_max_rc_error_m": SCHEMA["tug_max_rc_error_m"].hi,

@@ -312,15 +312,18 @@ class ObjectUpdate(Value):
     ``guiding``: the object is guiding the user (the dog distracting), which
     the outputs report as ``guidance_active``; ``present``: the robot should
     represent it now (a prop with nothing near is not present and the robot
-    holds still).
+    holds still); ``lead_xy``: where the robot is sent (frame V), when that is
+    not where the object is drawn (``None``: the state's position; the dog drawn
+    at its robot near its user, leading it from a little ahead).
     """
 
-    _fields = ("state", "events", "guiding", "present")
+    _fields = ("state", "events", "guiding", "present", "lead_xy")
     __slots__ = _fields
     state: Final[ObjectState]
     events: Final[tuple[Event, ...]]
     guiding: Final[bool]
     present: Final[bool]
+    lead_xy: Final[tuple[float, float] | None]
 
     def __init__(
         self,
@@ -328,11 +331,13 @@ class ObjectUpdate(Value):
         events: tuple[Event, ...] = (),
         guiding: bool = False,
         present: bool = True,
+        lead_xy: tuple[float, float] | None = None,
     ) -> None:
         self.state = state
         self.events = events
         self.guiding = guiding
         self.present = present
+        self.lead_xy = lead_xy
 
 
 class ObjectOfInterest(Protocol):

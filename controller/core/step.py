@@ -531,15 +531,17 @@ def step(
         if hand is None or not _finite_pose(hand):
             hand = user
         leashed = obj.leashed
+        # The robot is sent where the object leads, which may not be where it is drawn.
+        lead_x, lead_y = (dog.x_m, dog.y_m) if update.lead_xy is None else update.lead_xy
         rc_now = math.nan
         if robot is not None:
-            sx, sy = transform_point_inverse(T, dog.x_m, dog.y_m)
+            sx, sy = transform_point_inverse(T, lead_x, lead_y)
             rc_now = hypot(robot.x_m - sx, robot.y_m - sy)
         walking = hypot(trigger.vx_mps, trigger.vy_mps) >= params.movement_threshold_mps
         target = robot_target(
             T,
-            dog.x_m,
-            dog.y_m,
+            lead_x,
+            lead_y,
             (hand.x_m, hand.y_m),
             (user.x_m, user.y_m),
             room,

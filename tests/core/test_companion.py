@@ -12,6 +12,7 @@ from controller.core.companion import (
     DogState,
     choose_distract_goal,
     follow_target,
+    inward_of,
     move_dog,
 )
 from controller.core.drive import DriveState, drive_step, wheel_speeds_for_arc
@@ -266,3 +267,37 @@ def test_segment_clear_sees_the_reflex_corner_of_an_l():
     assert not ell.convex and ROOM.convex
     assert ell.segment_clear(-1.0, 2.0, -1.0, -2.0, 0.05)
     assert not ell.segment_clear(-0.5, 2.0, 2.0, -0.5, 0.05)  # cuts across the missing corner
+
+
+def test_a_dog_near_its_user_is_drawn_inward_of_its_robot():
+    # A user at the origin facing +x: a robot ahead and to the left (y > 0) has its dog
+    # drawn the gap straight toward the heading line (y falls, x kept), one ahead and to
+    # the right likewise (y rises), never past the line; a robot behind the user, or on
+    # the line, toward the user; a robot at the user, where it is.
+    user = Pose2(0.0, 0.0, 0.0)
+    assert inward_of((0.6, 0.5), user, 0.15) == pytest.approx((0.6, 0.35))
+    assert inward_of((0.6, -0.5), user, 0.15) == pytest.approx((0.6, -0.35))
+    assert inward_of((0.6, 0.05), user, 0.15) == pytest.approx((0.6, 0.0))
+    assert inward_of((0.6, 0.0), user, 0.15) == pytest.approx((0.45, 0.0))
+    assert inward_of((-0.6, 0.8), user, 0.15) == pytest.approx((-0.51, 0.68))
+    assert inward_of((0.0, 0.0), user, 0.15) == (0.0, 0.0)
+    # The same for any heading: the rule is in the user's own axes.
+    turned = Pose2(1.0, 2.0, math.pi / 2)  # facing +y; its left is -x
+    assert inward_of((0.5, 2.6), turned, 0.15) == pytest.approx((0.65, 2.6))
+
+
+@given(
+    st.floats(-3.0, 3.0),
+    st.floats(-3.0, 3.0),
+    st.floats(-math.pi, math.pi),
+    st.floats(0.0, 0.5),
+)
+def test_the_dog_drawn_inward_stays_within_the_gap_and_no_farther_from_the_line(rx, ry, yaw, gap):
+    user = Pose2(0.0, 0.0, yaw)
+    dx, dy = inward_of((rx, ry), user, gap)
+    assert math.dist((dx, dy), (rx, ry)) <= gap + 1e-9
+
+    def lateral(x, y):
+        return abs(-math.sin(yaw) * x + math.cos(yaw) * y)
+
+    assert lateral(dx, dy) <= lateral(rx, ry) + 1e-9

@@ -204,6 +204,36 @@ def test_the_dog_is_held_where_the_robot_is(params):
             assert farthest > 1.0
 
 
+def test_near_its_user_the_dog_is_drawn_inward_and_the_robot_still_led():
+    # A walker passing a parked robot (commands ignored) ahead and to their left: while
+    # the robot is within companion_drawn_inward_m of them, the dog is drawn inward of
+    # it (toward the walker's heading line, in view), but the robot is still sent to the
+    # dog that leads it (r*, within the gap); farther off, or with the rule off (0), the
+    # dog is drawn where it leads.
+    from controller.core.companion import inward_of
+    from controller.core.frames import transform_point_inverse
+
+    robot = Pose2(0.6, 0.6, 0.0)
+    for within in (PREDICTIVE.companion_drawn_inward_m, 0.0):
+        p = PREDICTIVE.updated({"companion_drawn_inward_m": within})
+        state = initial_state(World(ROOM, OpenCity()), Transform2(0.4, 5.0, -3.0))
+        t = 0.0
+        inward = 0
+        for i in range(int(2.0 / DT)):
+            t += DT
+            user = Pose2(-1.4 + 1.2 * DT * i, -0.1, 0.0)
+            state, out = step(state, Inputs(t, user, True, False, user, robot), p, DT)
+            drawn = transform_point_inverse(out.T_VP, out.dog.x_m, out.dog.y_m)
+            assert math.dist(drawn, robot.xy) <= p.companion_robot_gap_m + 1e-9
+            assert math.dist(out.r_star_xy, robot.xy) <= p.companion_robot_gap_m + 1e-9
+            if math.dist(user.xy, robot.xy) < within:
+                assert drawn == pytest.approx(inward_of(robot.xy, user, p.companion_robot_gap_m))
+                inward += math.dist(drawn, out.r_star_xy) > 0.05
+            else:
+                assert drawn == pytest.approx(out.r_star_xy)
+        assert (inward > 30) == (within > 0.0)
+
+
 def test_the_held_dog_does_not_hold_the_robot_back():
     # The robot is the dog's body, not its anchor: a robot that executes its commands
     # covers the same ground after a walker and its guidance with the dog held to it as

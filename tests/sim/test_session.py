@@ -233,6 +233,27 @@ def test_users_who_see_each_other_do_not_walk_into_each_other(avoid):
         assert closest < 0.5  # without avoidance they touch
 
 
+@pytest.mark.parametrize("inward", [True, False])
+def test_a_walker_setting_off_after_a_reset_sees_the_dog_drawn_inward_of_its_robot(inward):
+    # A contact traced in session 8 (lab-6x6, two users, seed 5): 2.9 s after a reset u1
+    # sets off and turns toward its robot, 0.75 m ahead and to its left, with the dog
+    # drawn 0.15 m beyond it at the edge of the walker's view (55 deg), so the walker
+    # never avoids it and walks into the robot at 26.2 s. Drawn inward of the robot
+    # (companion_drawn_inward_m), the dog is in view and walked round: no contact with
+    # either user's own robot by then.
+    from controller.core.presets import apply_guidance
+    from controller.core.robots import apply_robot_defaults
+
+    params = apply_robot_defaults(apply_guidance(Params(), "predictive"))  # as ahg sim's
+    if not inward:
+        params = params.updated({"companion_drawn_inward_m": 0.0})
+    config = SessionConfig(room="lab-6x6", users=2, seed=5, duration_s=27.0, params=params)
+    session = SimSession(config)
+    while not session.done:
+        session.tick()
+    assert (session.robot_own_user_contacts == 0) == inward
+
+
 def test_one_user_reports_a_users_list_of_one():
     from controller.sim.session import SessionConfig, run_session
 
