@@ -551,7 +551,7 @@ class Params:
         "it off (the dog runs on its own and the robot follows as it can).",
     )
     companion_drawn_inward_m: float = param(
-        1.0,
+        0.75,
         label="Dog drawn inward of robot within (m)",
         unit="m",
         group="guidance",
@@ -565,10 +565,12 @@ class Params:
         "the dog it sees only while it is in view, and a walker setting off after a reset "
         "keeps a dog at the edge of its view as it turns toward it: drawn ahead, the dog "
         "was just out of view and the robot, inside it, unavoided (session 8, lab-6x6, "
-        "two users). Drawn inward it is seen first and passed on the walker's side. 1.0 m "
-        "(chosen on seeds 1..10 and 101..110 of 0.5, 0.75, 1.0, 1.5, 2.5 m: walkers into "
-        "their own robot 9 -> 0): those walkers were 0.6-1.0 m from the robot a second "
-        "before; 0.5 m acts too late (10). 0 turns it off.",
+        "two users). Drawn inward it is seen first and passed on the walker's side. 0.75 m: "
+        "chosen of 0.5, 0.75, 1.0, 1.5, 2.5 m on seeds 1..10 and 101..110 by all contacts "
+        "(own user / other user / robot-robot, 9 / 18 / 3 with it off; 0.75 m 1 / 14 / 0, "
+        "1.0 m 0 / 21 / 1, 0.5 m 10 / 15 / 1: too late), the holdout 11..20 agreeing "
+        "(0.75 m 0 / 6 / 0, 1.0 m 1 / 9 / 0); alone in lab-6x6 2.25 BiPs against 1.0 m's "
+        "2.15 (seeds 1..20, sd about 2). 0 turns it off.",
     )
     dog_side: str = param(
         "centre",
