@@ -550,6 +550,28 @@ class Params:
         "(0.25 + 0.16 m), so the robot must be within 0.14 m of the dog drawn. 0 turns "
         "it off (the dog runs on its own and the robot follows as it can).",
     )
+    companion_drawn_inward_m: float = param(
+        0.75,
+        label="Dog drawn inward of robot within (m)",
+        unit="m",
+        group="guidance",
+        lo=0.0,
+        hi=10.0,
+        step=0.25,
+        doc="While its user is within this of the robot (centre to centre), the held dog "
+        "is drawn up to companion_robot_gap_m from the tracked robot toward the user's "
+        "heading line (companion.inward_of) instead of ahead of the robot toward its "
+        "target; the robot is still sent to the dog that leads it. The walker walks round "
+        "the dog it sees only while it is in view, and a walker setting off after a reset "
+        "keeps a dog at the edge of its view as it turns toward it: drawn ahead, the dog "
+        "was just out of view and the robot, inside it, unavoided (session 8, lab-6x6, "
+        "two users). Drawn inward it is seen first and passed on the walker's side. 0.75 m: "
+        "chosen of 0.5, 0.75, 1.0, 1.5, 2.5 m on seeds 1..10 and 101..110 by all contacts "
+        "(own user / other user / robot-robot, 9 / 18 / 3 with it off; 0.75 m 1 / 14 / 0, "
+        "1.0 m 0 / 21 / 1, 0.5 m 10 / 15 / 1: too late), the holdout 11..20 agreeing "
+        "(0.75 m 0 / 6 / 0, 1.0 m 1 / 9 / 0); alone in lab-6x6 2.25 BiPs against 1.0 m's "
+        "2.15 (seeds 1..20, sd about 2). 0 turns it off.",
+    )
     dog_side: str = param(
         "centre",
         label="Dog side",
