@@ -15,7 +15,10 @@ One process, one asyncio loop, three broker connections:
 
 The goal is ``pose_to_command_ms_p99 <= broker_rtt_ms_p99 + 2``: the
 controller adds at most 2 ms to what the broker costs anyway. The first
-``--warmup-s`` seconds are not counted.
+``--warmup-s`` seconds are not counted, nor the time until the pipeline runs end
+to end (a fresh pose has reached a drive command and a probe has come back; on a
+loaded machine the controller's connect can take longer than the warm-up): the
+``--seconds`` window starts then (``warmup_s`` in the report says when).
 """
 
 from __future__ import annotations
@@ -62,6 +65,12 @@ def percentile(values: list[float], q: float) -> float:
     return math.nan if value is None else value
 
 
+STARTUP_DEADLINE_S = 60.0
+"""The window opens after ``warmup_s`` once a fresh pose has reached a drive command and a
+probe has come back (the controller and the probe's receiver are subscribed), or after
+this long regardless (a broker that never answers still gets a report, with no samples)."""
+
+
 class _TimingLink:
     """A robot link recording when each fresh HMD pose's first drive command arrives."""
 
@@ -69,6 +78,8 @@ class _TimingLink:
         self.source = source
         self.samples_ms: list[float] = []
         self.recording = False
+        self.warm = False
+        """A fresh HMD pose has reached a drive command: the pipeline runs end to end."""
         self._last_t: float | None = None
 
     def send(self, left_mps: float, right_mps: float) -> None:
@@ -77,6 +88,7 @@ class _TimingLink:
         if t is None or t == self._last_t:
             return
         self._last_t = t
+        self.warm = True
         if self.recording:
             self.samples_ms.append((now - t) * 1000.0)
 
@@ -135,6 +147,8 @@ async def measure(
     probe_topic = f"{topics.prefix}bench/probe"
     rtt_ms: list[float] = []
     recording = False
+    probed = False  # a probe has come back: the receiver is subscribed
+    window_start = math.inf
 
     def client(name: str) -> aiomqtt.Client:
         import socket
@@ -155,22 +169,28 @@ async def measure(
         await receiver.subscribe(probe_topic)
 
         async def receive() -> None:
+            nonlocal probed
             async for message in receiver.messages:
                 now = time.perf_counter()
                 payload = message.payload
-                if isinstance(payload, bytes | bytearray) and len(payload) == 8 and recording:
+                if not isinstance(payload, bytes | bytearray) or len(payload) != 8:
+                    continue
+                probed = True
+                if recording:
                     rtt_ms.append((now - struct.unpack("<d", payload)[0]) * 1000.0)
 
         async def publish() -> None:
-            nonlocal recording
+            nonlocal recording, window_start
             start = time.perf_counter()
             next_t = start
             while not stop.is_set():
                 elapsed = time.perf_counter() - start
-                if elapsed >= warmup_s and not recording:
+                ready = (link.warm and probed) or elapsed >= STARTUP_DEADLINE_S
+                if elapsed >= warmup_s and not recording and ready:
                     recording = True
                     link.recording = True
-                if elapsed >= warmup_s + seconds:
+                    window_start = elapsed
+                if elapsed >= window_start + seconds:
                     stop.set()
                     break
                 wall = time.time()
@@ -191,7 +211,6 @@ async def measure(
         async with asyncio.TaskGroup() as tg:
             rx = tg.create_task(receive(), name="bench-probe-receiver")
             tg.create_task(rig.run(stop), name="bench-controller")
-            await asyncio.sleep(0.5)  # the controller connects and subscribes
             await tg.create_task(publish(), name="bench-tracker")
             await asyncio.sleep(0.2)
             rx.cancel()
@@ -215,6 +234,7 @@ async def measure(
         "pose_samples": len(poses),
         "rate_hz": rate_hz,
         "seconds": seconds,
+        "warmup_s": round(window_start, 3),
         "loop_ticks": snap.loop["ticks"],
         "loop_overruns": snap.loop["overruns"],
         "loop_max_tick_ms": round(snap.loop["max_tick_ms"], 3),
