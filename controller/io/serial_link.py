@@ -214,13 +214,14 @@ class SerialRobotLink:
             yield await self._status_queue.get()
 
     async def wait_connected(self, timeout_s: float) -> bool:
-        """Wait until the port is open; False on timeout."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self._connected:
-                return True
-            await asyncio.sleep(0.01)
-        return self._connected
+        """Wait until the port is open; False on timeout (or once the link is closed)."""
+
+        def wait() -> bool:
+            with self._cond:
+                self._cond.wait_for(lambda: self._connected or self._closing, timeout_s)
+                return self._connected
+
+        return await asyncio.to_thread(wait)
 
     @property
     def connected(self) -> bool:
@@ -277,6 +278,7 @@ class SerialRobotLink:
                 self._connected = True
                 self._rate_samples.append((self._clock(), self._tx_bytes, self._rx_bytes))
                 self._detail = f"connected to {self.url}"
+                self._cond.notify_all()  # wait_connected
             broken = threading.Event()
             rx = threading.Thread(
                 target=self._rx_main, args=(port, broken), name="ahg-serial-rx", daemon=True
