@@ -272,9 +272,10 @@ def test_paced_loop_ticks_on_fresh_hmd_pose(world):
     wake = ThreadSafeWake()
     source = BusTrackingSource(wake=wake)
     link = Link()
-    # A 5 s period: the pose's thread hop has 5 s to wake the loop before its deadline tick
-    # (the loop is the real one, on the real clock; stopping waits out the period).
-    period_s = 5.0
+    # An hour's period: the loop's deadline tick cannot come within the wait's deadline
+    # (tests/waiting.py, 60 s), so a second tick at all is the pose waking the loop; no
+    # elapsed time is judged (stopping ends the loop's wait at once).
+    period_s = 3600.0
     controller = Controller(world, Params(), source, link, rate_hz=1.0 / period_s)
     ControllerBridge(controller, bus, ROOM, source=source).attach()
 
@@ -287,16 +288,14 @@ def test_paced_loop_ticks_on_fresh_hmd_pose(world):
         stop = asyncio.Event()
         task = asyncio.create_task(run_live(controller, bus, stop, wake))
         await ticked.wait(lambda: controller.loop_stats.ticks >= 1, what="the first tick")
-        first_s = controller.loop_stats.started_s
-        assert first_s is not None
         threading.Thread(
             target=bus.publish, args=(T.tracking("hmd"), encode_pose(time.time(), Pose2(1, 1, 0)))
         ).start()
-        await ticked.wait(lambda: controller.loop_stats.ticks >= 2, what="the second tick")
-        second_seen_s = time.perf_counter()  # the loop's clock
+        await ticked.wait(
+            lambda: controller.loop_stats.ticks >= 2,
+            what="a tick woken by the pose from another thread (the deadline is an hour away)",
+        )
         stop.set()
         await task
-        return second_seen_s - first_s
 
-    after_s = asyncio.run(main())
-    assert after_s < period_s, "a pose from another thread woke the loop before its deadline"
+    asyncio.run(main())
