@@ -13,8 +13,9 @@ the test with what it waited for.
 - :func:`wait_until`: polling, for the few waits with no signal to wait on
   (a browser's page state read through Playwright, another process's HTTP
   server or MQTT state); every such wait is this one visible construct.
-- :func:`paced` / :func:`apaced`: a sender's rhythm (poses or drive commands
-  at the live loop's 90 Hz, as a tracker or the loop sends them), not a wait.
+- :func:`paced` / :func:`apaced` (on the project's fixed-rate loop): a sender's rhythm
+  (poses or drive commands at the live loop's 90 Hz, as a tracker or the loop sends
+  them), not a wait.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ import threading
 import time
 from collections.abc import AsyncIterator, Callable, Iterator
 from typing import Any
+
+from controller.runtime.loop import run_fixed_rate
 
 DEADLINE_S = 60.0
 """Default failure deadline of every wait (s): liveness only, never a timing claim."""
@@ -160,7 +163,10 @@ def paced(
 ) -> Iterator[int]:
     """Yield ``0, 1, ...`` once per ``period_s`` for ``seconds`` of wall time (or ``count``
     times): the rhythm of a sender (a host feeding a robot link at the loop's rate, a noisy
-    line's bad frames), not a wait for anything."""
+    line's bad frames), not a wait for anything. Plain and synchronous: paced by the
+    project's fixed-rate loop in ``asyncio.run`` (as :func:`apaced` is), the robot
+    emulator's ``test_close_sends_stop`` saw the watchdog trip in 2 runs of 3 (not traced),
+    so the sync senders keep this plain cadence."""
     start = time.monotonic()
     k = 0
     while time.monotonic() - start < seconds and (count is None or k < count):
@@ -170,7 +176,16 @@ def paced(
 
 
 async def apaced(count: int, period_s: float = LOOP_PERIOD_S) -> AsyncIterator[int]:
-    """:func:`paced` for asyncio, ``count`` times: a tracker publishing at its rate."""
-    for k in range(count):
-        yield k
-        await asyncio.sleep(period_s)  # the sender's cadence
+    """``0 .. count - 1``, each on a beat of the project's fixed-rate loop
+    (:func:`controller.runtime.loop.run_fixed_rate`), for asyncio: a tracker publishing
+    at its rate."""
+    beats: asyncio.Queue[None] = asyncio.Queue()
+    pacer = asyncio.create_task(
+        run_fixed_rate(lambda _now_s: beats.put_nowait(None), 1.0 / period_s, max_ticks=count)
+    )
+    try:
+        for k in range(count):
+            await beats.get()
+            yield k
+    finally:
+        pacer.cancel()

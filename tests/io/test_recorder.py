@@ -200,8 +200,9 @@ def test_truncated_tails_read_back_a_prefix(tmp_path, assets):
 
 
 CHILD = textwrap.dedent("""
-    import sys, time
+    import asyncio, sys
     from controller.core.params import Params
+    from controller.runtime.loop import run_fixed_rate
     from controller.io.recorder import Recorder
     from controller.sim.record import session_info
     from controller.sim.session import SessionConfig, SimSession
@@ -209,13 +210,20 @@ CHILD = textwrap.dedent("""
     session = SimSession(SessionConfig(task="explore", duration_s=60.0, seed=3))
     recorder = Recorder(sys.argv[1], session_info(session, "crash"), threaded=True).open()
     period = session.config.dt_s
-    next_t = time.perf_counter()
-    while not session.done:  # paced like the live loop: 90 Hz of wall time
-        out = session.tick()
-        recorder.tick(session.inputs, out, period)
-        print(repr(out.t_s), flush=True)
-        next_t += period
-        time.sleep(max(0.0, next_t - time.perf_counter()))
+
+    async def main():  # paced by the live loop's own fixed-rate runner: 90 Hz of wall time
+        done = asyncio.Event()
+
+        def tick(_now_s):
+            out = session.tick()
+            recorder.tick(session.inputs, out, period)
+            print(repr(out.t_s), flush=True)
+            if session.done:
+                done.set()
+
+        await run_fixed_rate(tick, 1.0 / period, stop=done)
+
+    asyncio.run(main())
 """)
 
 
