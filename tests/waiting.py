@@ -27,6 +27,7 @@ import time
 from collections.abc import AsyncIterator, Callable, Iterator
 from typing import Any
 
+from controller.benches.xr import wait_for
 from controller.runtime.loop import run_fixed_rate
 
 DEADLINE_S = 60.0
@@ -147,15 +148,13 @@ def wait_until(predicate: Callable[[], Any], timeout_s: float = DEADLINE_S, what
     Playwright's synchronous API (the browser runs in its own process and pushes
     nothing to the test), another process's HTTP or MQTT state. Everything a test
     can hook (a callback, a tick, a message, a log line) uses :class:`Signal`.
+    The poll is the project's own (:func:`controller.benches.xr.wait_for`); a
+    timeout fails the test (``AssertionError``).
     """
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what or predicate}")
-        time.sleep(0.02)  # the polling interval of a wait with nothing to wait on
+    try:
+        return wait_for(predicate, timeout_s, what or str(predicate))
+    except TimeoutError as exc:
+        raise AssertionError(str(exc)) from None
 
 
 def paced(
