@@ -179,6 +179,8 @@ class Controller:
         scheduling; ``ahg demo`` and ``ahg run`` ask for
         :data:`~controller.runtime.realtime.DEFAULT_PRIORITY`)."""
         self.switch_interval_s: float | None = None
+        self._realtime: RealtimeThread | None = None
+        self._adopted_at_s = -math.inf
         """GIL switch interval while :meth:`run` runs (``None``: the interpreter's)."""
         self.gc_monitor = GcMonitor(self.loop_stats)
         self.sink_seconds: dict[str, list[float]] = {}
@@ -269,14 +271,20 @@ class Controller:
         runs between ticks only (:class:`~controller.runtime.loop.TickGc`).
         ``gc_monitor`` times every collection and says whether it hit a tick.
         With ``realtime_priority`` the loop's thread runs under ``SCHED_FIFO``
-        while it ticks (:mod:`controller.runtime.realtime`; ``scheduling`` says
-        whether it was granted).
+        while it ticks, and the process's other Python threads below it
+        (:mod:`controller.runtime.realtime`; ``scheduling`` says whether it was
+        granted).
         """
-        with RealtimeThread(self.realtime_priority, self.switch_interval_s) as scheduling:
+        realtime = RealtimeThread(self.realtime_priority, self.switch_interval_s)
+        with realtime as scheduling:
             self.scheduling = scheduling
+            self._realtime = realtime if scheduling.realtime else None
             if self.realtime_priority and not scheduling.realtime:
                 log.warning("loop at normal priority: %s", scheduling.detail)
-            return await self._run(stop, wake)
+            try:
+                return await self._run(stop, wake)
+            finally:
+                self._realtime = None
 
     async def _run(self, stop: asyncio.Event | None, wake: asyncio.Event | None) -> LoopStats:
         self._defer_sinks = self.sinks_after_tick
@@ -436,6 +444,11 @@ class Controller:
         pending, self._pending = self._pending, []
         for out, snap in pending:
             self._run_sinks(out, snap)
+        if self._realtime is not None and t0 - self._adopted_at_s >= 1.0:
+            # Threads started since (a session's recorder writer) join the loop's
+            # real-time class below it (controller/runtime/realtime.py, "The other threads").
+            self._adopted_at_s = t0
+            self._realtime.adopt_threads()
         if self.tick_gc is not None:
             self.tick_gc.after_tick(slack_s - (time.perf_counter() - t0))
 

@@ -12,12 +12,24 @@ ahead of every normally scheduled thread.
 :class:`RealtimeThread` puts the *calling* thread (on Linux
 ``sched_setscheduler(0, ...)`` acts on the calling thread only) under
 ``SCHED_FIFO`` with :data:`DEFAULT_PRIORITY` and ``SCHED_RESET_ON_FORK``:
-threads and processes started from it afterwards (the recorder's writer, the
-console process, worker threads) run normally scheduled again, so only the
-loop's own thread is real-time. It restores the thread's previous policy on
-exit. Without the privilege (not root, no ``CAP_SYS_NICE``, no ``rtprio``
-limit) or off Linux it changes nothing and says why in
-:attr:`Scheduling.detail`: the loop runs as before.
+processes started from it afterwards (the console process, a browser) run
+normally scheduled, and so do threads until they are adopted (below). It
+restores the thread's previous policy on exit. Without the privilege (not
+root, no ``CAP_SYS_NICE``, no ``rtprio`` limit) or off Linux it changes nothing
+and says why in :attr:`Scheduling.detail`: the loop runs as before.
+
+The other threads. The process's other Python threads (the serial link's
+writer and reader, the recorder's writer, a name lookup) share the GIL with
+the loop. One of them preempted by a normally scheduled process while it holds
+the lock holds the loop off until the kernel runs it again: a priority
+inversion no switch interval bounds. Both overruns of the session-8 30-minute
+soak came while two Chromiums started (ticks of 6.9 and 10.1 ms), on a machine
+whose loop thread was real-time and otherwise met every tick. So
+:meth:`RealtimeThread.adopt_threads` puts every other Python thread of the
+process under ``SCHED_FIFO`` too, at :data:`HELPER_PRIORITY` (below the loop,
+above every normal thread): at entry, and again whenever the loop calls it
+(once a second, for threads started since). They are restored to normal
+scheduling at exit.
 
 The GIL. Another thread of the process (the recorder's writer, an MQTT client
 thread) may hold the interpreter lock when the loop wakes. CPython makes a
@@ -33,11 +45,13 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import threading
 from dataclasses import dataclass
 from types import TracebackType
 
 __all__ = [
     "DEFAULT_PRIORITY",
+    "HELPER_PRIORITY",
     "MAX_PRIORITY",
     "SWITCH_INTERVAL_S",
     "RealtimeThread",
@@ -49,6 +63,13 @@ DEFAULT_PRIORITY = 10
 normally scheduled thread, and below the kernel's threaded interrupt handlers
 (``SCHED_FIFO`` 50), so the serial port's and the network's interrupts are still
 served before the loop."""
+
+HELPER_PRIORITY = 5
+"""``SCHED_FIFO`` priority of the loop process's other Python threads while the loop is
+real-time (module docstring, "The other threads"): above every normally scheduled
+thread, so none is preempted by one while it holds the GIL, and below the loop, so
+none delays the loop's wake-up. Never above the loop's own priority (a loop asked for
+at a priority <= 5 gets helpers one below it)."""
 
 MAX_PRIORITY = 49
 """Highest priority the command line accepts: below the interrupt threads (above)."""
@@ -101,6 +122,10 @@ class RealtimeThread:
         self.switch_interval_s = switch_interval_s
         self._restore_policy: tuple[int, int] | None = None
         self._restore_interval: float | None = None
+        self._loop_ident: int | None = None
+        self._adopted: dict[int, tuple[int, int] | None] = {}
+        """Native id of every thread :meth:`adopt_threads` has seen: its policy and
+        priority before (``None``: it was not adopted)."""
         self.scheduling = Scheduling("SCHED_OTHER", 0, sys.getswitchinterval())
 
     def __enter__(self) -> Scheduling:
@@ -130,7 +155,33 @@ class RealtimeThread:
             self.scheduling = Scheduling("SCHED_OTHER", 0, interval, detail)
         else:
             self.scheduling = Scheduling("SCHED_FIFO", self.priority, interval)
+            self._loop_ident = threading.get_ident()
+            self.adopt_threads()
         return self.scheduling
+
+    def adopt_threads(self) -> int:
+        """Put the process's other Python threads not yet adopted under ``SCHED_FIFO``
+        at the helper priority (module docstring, "The other threads"); the number
+        adopted now. Nothing while the loop is not real-time. A thread that ended
+        meanwhile, or a refusal, is skipped (it stays as it was)."""
+        if not self.scheduling.realtime:
+            return 0
+        priority = max(1, min(HELPER_PRIORITY, self.priority - 1))
+        flags = getattr(os, "SCHED_RESET_ON_FORK", 0)
+        adopted = 0
+        for thread in threading.enumerate():
+            tid = thread.native_id
+            if thread.ident == self._loop_ident or tid is None or tid in self._adopted:
+                continue
+            self._adopted[tid] = None
+            try:
+                previous = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+                os.sched_setscheduler(tid, os.SCHED_FIFO | flags, os.sched_param(priority))
+            except OSError:
+                continue
+            self._adopted[tid] = previous
+            adopted += 1
+        return adopted
 
     def __exit__(
         self,
@@ -147,3 +198,9 @@ class RealtimeThread:
         if self._restore_interval is not None:
             sys.setswitchinterval(self._restore_interval)
             self._restore_interval = None
+        alive = {t.native_id for t in threading.enumerate()}
+        for tid, previous in self._adopted.items():
+            if previous is not None and tid in alive:
+                with contextlib.suppress(OSError):
+                    os.sched_setscheduler(tid, previous[0], os.sched_param(previous[1]))
+        self._adopted.clear()

@@ -13,6 +13,7 @@ import threading
 import pytest
 
 from controller.runtime.realtime import (
+    HELPER_PRIORITY,
     MAX_PRIORITY,
     SWITCH_INTERVAL_S,
     RealtimeThread,
@@ -98,6 +99,47 @@ def test_fifo_for_the_calling_thread_only_and_restored_after():
         assert scheduling.describe().startswith("SCHED_OTHER (")
         assert inside == before
     assert after == before
+
+
+def _policy_of(thread: threading.Thread) -> tuple[int, int]:
+    tid = thread.native_id
+    policy = os.sched_getscheduler(tid) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+    return policy, os.sched_getparam(tid).sched_priority
+
+
+@linux
+def test_the_other_threads_run_real_time_below_the_loop_and_are_restored_after():
+    release = threading.Event()
+    started = threading.Event()
+    before_loop = threading.Thread(target=release.wait, args=(30.0,), daemon=True)
+    before_loop.start()
+
+    def body():
+        rt = RealtimeThread(10)
+        with rt as scheduling:
+            existing = _policy_of(before_loop)
+            later = threading.Thread(target=lambda: (started.set(), release.wait(30.0)))
+            later.start()
+            started.wait(10.0)
+            not_yet = _policy_of(later)
+            count = rt.adopt_threads()
+            again = rt.adopt_threads()
+            adopted = _policy_of(later)
+        after = (_policy_of(before_loop), _policy_of(later))
+        release.set()
+        later.join(10.0)
+        return scheduling, existing, not_yet, count, again, adopted, after
+
+    normal = (os.SCHED_OTHER, 0)
+    scheduling, existing, not_yet, count, again, adopted, after = in_thread(body)
+    if scheduling.realtime:
+        helper = (os.SCHED_FIFO, HELPER_PRIORITY)
+        assert existing == helper  # adopted on entry
+        assert not_yet == normal  # started from the loop: SCHED_RESET_ON_FORK
+        assert count >= 1 and again == 0 and adopted == helper
+    else:
+        assert existing == not_yet == adopted == normal and count == again == 0
+    assert after == (normal, normal)  # as they were before
 
 
 @linux
