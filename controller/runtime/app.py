@@ -161,12 +161,16 @@ class Controller:
         self._bips: list[int] = [0] * len(users)
         self._jitter_at_s = -math.inf
         self._jitter_p99_ms = 0.0
+        self._gc_figures: dict[str, float] = {}
+        """What the between-ticks collector did (``state.loop.gc_*``, once a second):
+        full collections run, put off and forced, the last one's duration, and the
+        unreachable objects all collections found."""
         self._inputs: tuple[Inputs | None, ...] = (None,) * len(users)
         self._dt_s = 0.0
+        self.tick_gc: TickGc | None = None
         self._snapshot = self._make_snapshot(0.0)
         self._defer_sinks = False
         self._pending: list[tuple[Outputs, Snapshot]] = []
-        self.tick_gc: TickGc | None = None
         self.tick_gc_figures: dict[str, Any] = {}
         """The last run's :meth:`~controller.runtime.loop.TickGc.figures` (``ahg bench
         loop`` reports them)."""
@@ -712,6 +716,15 @@ class Controller:
         if now_s - self._jitter_at_s >= 1.0:  # a 1000-bin walk: once a second is plenty
             self._jitter_at_s = now_s
             self._jitter_p99_ms = stats.jitter_p99_total_ms()
+            if self.tick_gc is not None:
+                gcs = self.tick_gc
+                self._gc_figures = {
+                    "gc_full_collections": float(gcs.collections[2]),
+                    "gc_full_deferred": float(gcs.deferred[2]),
+                    "gc_full_forced": float(gcs.forced),
+                    "gc_full_last_ms": 1000.0 * gcs.last_s[2],
+                    "gc_unreachable": float(sum(gcs.unreachable)),
+                }
         loop = {
             "rate_hz": stats.rate_hz,
             "ticks": stats.ticks,
@@ -721,6 +734,7 @@ class Controller:
             "last_tick_ms": stats.last_tick_s * 1000.0,
             "max_tick_ms": stats.max_tick_s * 1000.0,
             "realtime_priority": self.scheduling.priority,
+            **self._gc_figures,
         }
         return Snapshot(
             now_s,

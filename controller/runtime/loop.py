@@ -26,6 +26,7 @@ import gc
 import math
 import sys
 import time
+from collections import deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -393,6 +394,13 @@ class GcMonitor:
         return out
 
 
+BUDGET_OF_LAST = 3
+""":class:`TickGc` budgets a collection by the fastest of this many last ones of its
+generation: one slowed by the machine does not lock out the next (its docstring)."""
+OVERDUE_AFTER = 2.0
+"""A full collection that has not fitted for this many ``full_every_s`` is forced."""
+
+
 class TickGc:
     """Garbage collection moved out of the ticks (the loop's own latency source).
 
@@ -407,13 +415,22 @@ class TickGc:
     ``gen1_every_s`` and a full collection every ``full_every_s``.
 
     Each collection runs only when the time left covers it: at least
-    ``min_slack_s`` plus twice the last collection of that generation took
-    (:attr:`last_s`; the first full one needs ``4 * min_slack_s``). A
-    late tick, or one followed by too little time, skips housekeeping; it runs
-    after a later one. A full collection that has not fitted for
-    ``5 * full_every_s`` runs at the next tick with ``min_slack_s`` left
-    (:attr:`forced`): memory is bounded even if a full collection outgrows the
-    period. :meth:`stop` turns automatic collection back on.
+    ``min_slack_s`` plus twice the fastest of the last :data:`BUDGET_OF_LAST`
+    collections of that generation (:attr:`last_s` is the last one; the first
+    full one needs ``4 * min_slack_s``). A late tick, or one followed by too
+    little time, skips housekeeping; it runs after a later one. A full
+    collection that has not fitted for ``OVERDUE_AFTER * full_every_s`` runs at
+    the next tick with ``min_slack_s`` left (:attr:`forced`): memory is bounded
+    even if a full collection outgrows the period. :meth:`stop` turns automatic
+    collection back on.
+
+    Why the fastest of the last three, and why twice the interval (session 9):
+    budgeted by the last collection alone, one full collection slowed past
+    about 4.2 ms (half a tick's slack, less ``min_slack_s``) by a loaded
+    machine locked every later one out until forced, 5 minutes later; the
+    garbage of those 5 minutes grew the 30-minute soak's process by 59.5 MB
+    and made the forced collection long enough to be an overrun. A quiet
+    4-minute soak's full collections take about 2.5 ms.
 
     Reference counting frees almost everything a tick allocates; the collector
     only finds cycles, so collecting young objects between ticks is enough.
@@ -440,8 +457,14 @@ class TickGc:
         self.timer = timer
         self.collections = [0, 0, 0]
         self.last_s = [0.0, 0.0, 1.5 * min_slack_s]
-        """How long the last collection of each generation took (s): its next budget."""
+        """How long the last collection of each generation took (s)."""
+        self._recent: list[deque[float]] = [deque(maxlen=BUDGET_OF_LAST) for _ in range(3)]
+        """The last :data:`BUDGET_OF_LAST` durations by generation (s); empty: budget by
+        :attr:`last_s`."""
         self.deferred = [0, 0, 0]
+        self.unreachable = [0, 0, 0]
+        """Unreachable objects the collections found, by generation (the cyclic garbage
+        the process makes)."""
         """Collections that were due but put off for lack of time, by generation."""
         self.forced = 0
         self._was_enabled = True
@@ -462,15 +485,19 @@ class TickGc:
         return self
 
     def _fits(self, generation: int, slack_s: float) -> bool:
-        if slack_s >= self.min_slack_s + 2.0 * self.last_s[generation]:
+        recent = self._recent[generation]
+        estimate = min(recent) if recent else self.last_s[generation]
+        if slack_s >= self.min_slack_s + 2.0 * estimate:
             return True
         self.deferred[generation] += 1
         return False
 
     def _collect(self, generation: int) -> None:
         t0 = self.timer()
-        gc.collect(generation)
-        self.last_s[generation] = self.timer() - t0
+        self.unreachable[generation] += gc.collect(generation)
+        took = self.timer() - t0
+        self.last_s[generation] = took
+        self._recent[generation].append(took)
         self.collections[generation] += 1
 
     def after_tick(self, slack_s: float) -> None:
@@ -478,7 +505,7 @@ class TickGc:
             return
         now = self.clock()
         if now - self._last_full >= self.full_every_s:
-            overdue = now - self._last_full >= 5.0 * self.full_every_s
+            overdue = now - self._last_full >= OVERDUE_AFTER * self.full_every_s
             if overdue or self._fits(2, slack_s):
                 if overdue and not self._fits(2, slack_s):
                     self.forced += 1
@@ -496,15 +523,23 @@ class TickGc:
         """Modules imported since :meth:`start` (sorted): objects a full collection scans."""
         return sorted(set(sys.modules) - self._modules) if self._modules else []
 
-    def figures(self) -> dict[str, Any]:
-        """``collections``, ``deferred`` and ``last_ms`` by generation, ``forced`` and
-        ``late_imports`` (how many; the first ten in ``late_imports_first``)."""
-        late = self.late_imports()
+    def counts(self) -> dict[str, Any]:
+        """``collections``, ``deferred``, ``unreachable`` and ``last_ms`` by generation
+        and ``forced``: the cheap part of :meth:`figures`."""
         return {
             "collections": list(self.collections),
             "deferred": list(self.deferred),
+            "unreachable": list(self.unreachable),
             "last_ms": [round(1000.0 * t, 3) for t in self.last_s],
             "forced": self.forced,
+        }
+
+    def figures(self) -> dict[str, Any]:
+        """:meth:`counts` and ``late_imports`` (how many; the first ten in
+        ``late_imports_first``)."""
+        late = self.late_imports()
+        return {
+            **self.counts(),
             "late_imports": len(late),
             "late_imports_first": late[:10],
         }

@@ -827,6 +827,7 @@ class Soak:
                     "overruns_after_1s": loop.get("overruns_after_1s"),
                     "jitter_p99_ms": loop.get("jitter_p99_ms"),
                     "max_tick_ms": _r(loop.get("max_tick_ms"), 3),
+                    "gc": {k[3:]: v for k, v in loop.items() if k.startswith("gc_")},
                     "rss_10s_mb": _r(rss[0][1] / 1024 if rss else None, 1),
                     "rss_start_mb": _r(start_mb, 1),
                     "rss_end_mb": _r(end_mb, 1),

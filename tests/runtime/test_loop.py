@@ -201,6 +201,15 @@ def test_tick_gc_collects_between_ticks_only():
     assert gc.isenabled() == was_enabled
     assert policy.collections[0] > 0 and policy.collections[1] >= 4
     assert policy.collections[2] >= 1
+    # 20 self-referencing lists a tick, for six seconds: all found by the collections.
+    assert sum(policy.unreachable) >= 20 * 90 * 6 - 20 * 60
+    assert policy.counts() == {
+        "collections": policy.collections,
+        "deferred": policy.deferred,
+        "unreachable": policy.unreachable,
+        "last_ms": [round(1000.0 * t, 3) for t in policy.last_s],
+        "forced": policy.forced,
+    }
     figures = monitor.figures()
     assert sum(figures["in_tick"][f"gen{g}_count"] for g in range(3)) == 0
     assert sum(figures["outside"][f"gen{g}_count"] for g in range(3)) >= sum(policy.collections)
@@ -240,20 +249,45 @@ def test_tick_gc_budgets_each_collection_by_its_last_duration():
 
 
 def test_tick_gc_forces_a_full_collection_that_never_fits():
-    from controller.runtime.loop import TickGc
+    from controller.runtime.loop import OVERDUE_AFTER, TickGc
 
     t = {"now": 0.0}
     policy = TickGc(full_every_s=10.0, min_slack_s=0.002, clock=lambda: t["now"])
     try:
         policy.start()
         policy.last_s[2] = 0.050  # a full collection longer than a period
-        for second in range(1, 50):
+        for second in range(1, int(10 * OVERDUE_AFTER)):
             t["now"] = float(second)
             policy.after_tick(0.009)
         assert policy.collections[2] == 0 and policy.deferred[2] > 0
-        t["now"] = 50.0  # 5 x full_every_s without one: it runs anyway
+        t["now"] = 10.0 * OVERDUE_AFTER  # that many intervals without one: it runs anyway
         policy.after_tick(0.009)
         assert policy.collections[2] == 1 and policy.forced == 1
+    finally:
+        policy.stop()
+
+
+def test_tick_gc_one_slow_collection_does_not_lock_out_the_next():
+    from controller.runtime.loop import TickGc
+
+    t = {"now": 0.0, "perf": 0.0, "took": 0.0}
+
+    def timer():
+        t["perf"] += t["took"]
+        return t["perf"]
+
+    policy = TickGc(full_every_s=10.0, min_slack_s=0.002, clock=lambda: t["now"], timer=timer)
+    try:
+        policy.start()
+        for k, took in enumerate((0.0025, 0.006)):  # a usual full collection, then a slow one
+            t["now"], t["took"] = 10.0 * (k + 1), took
+            policy.after_tick(0.009)
+        assert policy.collections[2] == 2 and policy.last_s[2] == pytest.approx(0.006)
+        # Budgeted by the last alone it would need 2 + 12 ms; by the faster of the last
+        # ones, 2 + 5 ms: the next fits in the 9 ms a tick leaves.
+        t["now"], t["took"] = 30.0, 0.0025
+        policy.after_tick(0.009)
+        assert policy.collections[2] == 3 and policy.forced == 0 and policy.deferred[2] == 0
     finally:
         policy.stop()
 
