@@ -93,7 +93,7 @@ def test_fifo_for_the_calling_thread_only_and_restored_after():
     if scheduling.realtime:
         assert scheduling.describe() == "SCHED_FIFO 7"
         assert inside == os.SCHED_FIFO and priority == 7
-        assert child_policy == os.SCHED_OTHER  # SCHED_RESET_ON_FORK: helpers are not real-time
+        assert child_policy == os.SCHED_OTHER  # SCHED_RESET_ON_FORK: normal until adopted
     else:
         assert "SCHED_FIFO" in scheduling.detail
         assert scheduling.describe().startswith("SCHED_OTHER (")
