@@ -183,9 +183,10 @@ class Controller:
         scheduling; ``ahg demo`` and ``ahg run`` ask for
         :data:`~controller.runtime.realtime.DEFAULT_PRIORITY`)."""
         self.switch_interval_s: float | None = None
-        self._realtime: RealtimeThread | None = None
-        self._adopted_at_s = -math.inf
         """GIL switch interval while :meth:`run` runs (``None``: the interpreter's)."""
+        self._realtime: RealtimeThread | None = None
+        """The running loop's real-time scheduling, when granted (it adopts new threads)."""
+        self._adopted_at_s = -math.inf
         self.gc_monitor = GcMonitor(self.loop_stats)
         self.sink_seconds: dict[str, list[float]] = {}
         """Per sink: [calls, total s, longest s] (``ahg bench loop`` reports them)."""

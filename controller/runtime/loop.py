@@ -462,10 +462,10 @@ class TickGc:
         """The last :data:`BUDGET_OF_LAST` durations by generation (s); empty: budget by
         :attr:`last_s`."""
         self.deferred = [0, 0, 0]
+        """Collections that were due but put off for lack of time, by generation."""
         self.unreachable = [0, 0, 0]
         """Unreachable objects the collections found, by generation (the cyclic garbage
         the process makes)."""
-        """Collections that were due but put off for lack of time, by generation."""
         self.forced = 0
         self._was_enabled = True
         self._last_gen1 = 0.0

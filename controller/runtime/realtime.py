@@ -24,7 +24,8 @@ the loop. One of them preempted by a normally scheduled process while it holds
 the lock holds the loop off until the kernel runs it again: a priority
 inversion no switch interval bounds. Both overruns of the session-8 30-minute
 soak came while two Chromiums started (ticks of 6.9 and 10.1 ms), on a machine
-whose loop thread was real-time and otherwise met every tick. So
+whose loop thread was real-time and otherwise met every tick: this is the
+likely mechanism, not a traced one (docs/reliability.md, "Last long run"). So
 :meth:`RealtimeThread.adopt_threads` puts every other Python thread of the
 process under ``SCHED_FIFO`` too, at :data:`HELPER_PRIORITY` (below the loop,
 above every normal thread): at entry, and again whenever the loop calls it
@@ -68,8 +69,8 @@ HELPER_PRIORITY = 5
 """``SCHED_FIFO`` priority of the loop process's other Python threads while the loop is
 real-time (module docstring, "The other threads"): above every normally scheduled
 thread, so none is preempted by one while it holds the GIL, and below the loop, so
-none delays the loop's wake-up. Never above the loop's own priority (a loop asked for
-at a priority <= 5 gets helpers one below it)."""
+none delays the loop's wake-up. Never above the loop's own priority: a loop asked
+for at a priority <= 5 gets helpers one below it (at least 1)."""
 
 MAX_PRIORITY = 49
 """Highest priority the command line accepts: below the interrupt threads (above)."""
