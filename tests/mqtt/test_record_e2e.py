@@ -16,7 +16,7 @@ def test_run_records_each_session(broker, tmp_path):
         f'room = "lab-4x4"\n[mqtt]\nurl = "{broker.url}"\nroom = "{room}"\n[robot]\nport = "mqtt"\n'
     )
     folder = tmp_path / "recordings"
-    started = time.monotonic()
+    launched_unix_ns = time.time_ns()
     controller = ahg(
         "run",
         "--config",
@@ -49,7 +49,7 @@ def test_run_records_each_session(broker, tmp_path):
         controller.send_signal(signal.SIGINT)  # a clean stop closes the open recording
         _, err = controller.communicate(timeout=30)
         assert controller.returncode == 0, err
-        ran_s = time.monotonic() - started
+        exited_unix_ns = time.time_ns()
     finally:
         if controller.poll() is None:
             controller.kill()
@@ -61,7 +61,12 @@ def test_run_records_each_session(broker, tmp_path):
     assert recording.end["reason"] == "shutdown"
     assert recording.n_ticks > 200
     row = summarize_recording(path)
-    assert 2.0 < row["duration_s"] <= ran_s  # the session lies within the controller's run
+    assert row["duration_s"] > 2.0
+    # The session lies within the controller's run: it starts after the launch and its last
+    # tick comes before the exit (an order of events on one clock, not a speed).
+    started_ns = recording.session["started_unix_ns"]
+    assert launched_unix_ns <= started_ns
+    assert started_ns + row["duration_s"] * 1e9 <= exited_unix_ns
     assert row["physical_distance_m"] > 0.5
     assert any(e["kind"] == "session" for e in recording.events)
 
