@@ -731,14 +731,7 @@ class Controller:
             self._jitter_at_s = now_s
             self._jitter_p99_ms = stats.jitter_p99_total_ms()
             if self.tick_gc is not None:
-                gcs = self.tick_gc
-                self._gc_figures = {
-                    "gc_full_collections": float(gcs.collections[2]),
-                    "gc_full_deferred": float(gcs.deferred[2]),
-                    "gc_full_forced": float(gcs.forced),
-                    "gc_full_last_ms": 1000.0 * gcs.last_s[2],
-                    "gc_unreachable": float(sum(gcs.unreachable)),
-                }
+                self._gc_figures = self.tick_gc.state_figures()
         loop = {
             "rate_hz": stats.rate_hz,
             "ticks": stats.ticks,

@@ -534,6 +534,18 @@ class TickGc:
             "forced": self.forced,
         }
 
+    def state_figures(self) -> dict[str, float]:
+        """``gc_*`` for ``state.loop`` (its values are numbers): full collections run,
+        put off and forced, the last one's duration (ms) and the unreachable objects
+        all collections found."""
+        return {
+            "gc_full_collections": float(self.collections[2]),
+            "gc_full_deferred": float(self.deferred[2]),
+            "gc_full_forced": float(self.forced),
+            "gc_full_last_ms": 1000.0 * self.last_s[2],
+            "gc_unreachable": float(sum(self.unreachable)),
+        }
+
     def figures(self) -> dict[str, Any]:
         """:meth:`counts` and ``late_imports`` (how many; the first ten in
         ``late_imports_first``)."""

@@ -210,6 +210,13 @@ def test_tick_gc_collects_between_ticks_only():
         "last_ms": [round(1000.0 * t, 3) for t in policy.last_s],
         "forced": policy.forced,
     }
+    assert policy.state_figures() == {
+        "gc_full_collections": float(policy.collections[2]),
+        "gc_full_deferred": float(policy.deferred[2]),
+        "gc_full_forced": float(policy.forced),
+        "gc_full_last_ms": pytest.approx(1000.0 * policy.last_s[2]),
+        "gc_unreachable": float(sum(policy.unreachable)),
+    }
     figures = monitor.figures()
     assert sum(figures["in_tick"][f"gen{g}_count"] for g in range(3)) == 0
     assert sum(figures["outside"][f"gen{g}_count"] for g in range(3)) >= sum(policy.collections)
